@@ -1,0 +1,31 @@
+"""pushvs_jax: batch simulation of uncalibrated image-based pushing with two mobile robots.
+
+Public API, by room (see the README for the architecture):
+
+* vision (image points in, state out): ``estimate_homography``,
+  ``rectify_frame``, ``fuse_rectifiers``, ``image_state``, ``observe``, ...
+* control (state in, commands out): ``choose_direction``, ...
+* sim (the world the controller never sees): ``Camera``, ``look_at``,
+  ``project``, ``add_pixel_noise``, ...
+"""
+
+from .vision import *  # noqa: F401,F403
+from .vision import __all__ as _vision_all
+from .control.direction import DirectionChoice, choose_direction, lyapunov_value
+from .sim.camera import Camera, add_pixel_noise, camera_center, focal_from_fov, look_at, plane_homography, project
+
+__version__ = "0.1.0"
+
+__all__ = list(_vision_all) + [
+    "DirectionChoice",
+    "choose_direction",
+    "lyapunov_value",
+    "Camera",
+    "add_pixel_noise",
+    "camera_center",
+    "focal_from_fov",
+    "look_at",
+    "plane_homography",
+    "project",
+    "__version__",
+]

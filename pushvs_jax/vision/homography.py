@@ -1,4 +1,4 @@
-"""Homography estimation by the normalised DLT (Hartley), eq. (1)-(2).
+"""Homography estimation by the normalised DLT (Hartley), eq. (1)-(2), refined by Gauss-Newton.
 
 ``estimate_homography(src, dst)`` returns H with dst ~ H @ src (any scale) and
 a status code.  It is a pure JAX function of one unbatched sample: no host
@@ -88,7 +88,39 @@ def _line_spread(p, w):
     return safe_div(lmin, lmax, jnp.finfo(p.dtype).tiny)
 
 
-def _dlt(src, dst, w):
+def _refine(h, basis, xs, xd, w, iterations):
+    """Gauss-Newton on the transfer error in the (normalised) dst image.
+
+    The DLT minimises an algebraic error; a few Gauss-Newton steps on the
+    geometric error (what OpenCV's method 0 refines too) cost 8x8 solves.
+    Steps stay in the orthogonal complement of h (the other eigenvectors of
+    the normal matrix): H has no preferred scale, so no entry is fixed to 1.
+    """
+
+    def residual(h):
+        Hn = h.reshape(3, 3)
+        ph = matmul(xs, Hn.T)
+        den = ph[:, 2]
+        den = jnp.where(jnp.abs(den) > 1e-12, den, 1e-12)
+        r = ph[:, :2] / den[:, None] - xd[:, :2]
+        return (r * jnp.sqrt(w)[:, None]).reshape(-1)
+
+    def step(h, _):
+        r = residual(h)
+        J = matmul(jax.jacfwd(residual)(h), basis)
+        JtJ = matmul(J.T, J) + 1e-12 * jnp.eye(basis.shape[1], dtype=h.dtype)
+        d = jnp.linalg.solve(JtJ, -matmul(J.T, r))
+        h_new = h + matmul(basis, d)
+        # Keep the step only if it lowers the error (Gauss-Newton can overshoot).
+        better = jnp.sum(residual(h_new) ** 2) <= jnp.sum(r**2)
+        h_new = jnp.where(better, h_new, h)
+        return h_new / jnp.sqrt(jnp.sum(h_new**2)), None
+
+    h, _ = jax.lax.scan(step, h, None, length=iterations)
+    return h
+
+
+def _dlt(src, dst, w, iterations=2):
     Ts = _hartley(src, w)
     Td = _hartley(dst, w)
     xs = matmul(homogeneous(src), Ts.T)
@@ -104,6 +136,8 @@ def _dlt(src, dst, w):
     M = matmul(A.T, A)
     evals, evecs = jnp.linalg.eigh(M)
     h = evecs[:, 0]
+    if iterations:
+        h = _refine(h, evecs[:, 1:], xs, xd, w, iterations)
     Hn = h.reshape(3, 3)
     # Undo the normalisations: H = Td^-1 Hn Ts (Td is a similarity: closed-form inverse).
     s = Td[0, 0]
@@ -116,7 +150,7 @@ def _dlt(src, dst, w):
     return H, cond
 
 
-def estimate_homography(src, dst, weights=None, *, rel_tol=None) -> HomographyResult:
+def estimate_homography(src, dst, weights=None, *, rel_tol=None, refine: int = 2) -> HomographyResult:
     """Normalised DLT for N >= 4 correspondences, dst ~ H src (eq. 1).
 
     Args:
@@ -126,6 +160,8 @@ def estimate_homography(src, dst, weights=None, *, rel_tol=None) -> HomographyRe
         (use the camera's visibility mask here).
       rel_tol: tolerance for the degeneracy tests, relative to the point
         spread (default: 1e-6 in float32, 1e-10 in float64).
+      refine: Gauss-Newton iterations on the geometric (transfer) error after
+        the DLT (static; 0 gives the plain normalised DLT).
 
     Returns:
       HomographyResult(H, status, conditioning). H has unit Frobenius norm and
@@ -179,7 +215,7 @@ def estimate_homography(src, dst, weights=None, *, rel_tol=None) -> HomographyRe
     src_u = jnp.where(bad_input, safe_src, src_c)
     dst_u = jnp.where(bad_input, safe_src, dst_c)
     w_u = jnp.where(bad_input, safe_wts, w_c)
-    H, cond = _dlt(src_u, dst_u, w_u)
+    H, cond = _dlt(src_u, dst_u, w_u, refine)
     ill = (~bad_input) & (cond < jnp.asarray(1e-7 if dtype == jnp.float32 else 1e-14, dtype))
 
     status = jnp.where(

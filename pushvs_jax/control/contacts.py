@@ -1,0 +1,331 @@
+"""Pushing points on a convex polygon, with friction-cone feasibility.
+
+Pure geometry, unit-agnostic: the controller uses it in the similarity
+plane (lengths in units of the object's size L), the simulator in metres.
+
+Frames
+------
+*Body frame*: the polygon's own frame, origin at the centre of mass G,
+vertices ``(N, 2)`` counter-clockwise.  A motion direction is an angle δ in
+that frame measured like θ (counter-clockwise from body +y): the object
+moves along ``d = (−sin δ, cos δ)``.
+
+*Motion frame* (what (27) needs, see ``law``): y along d, x to the right
+of d, ``e = (cos δ, sin δ)``.  A point p of the body frame has motion-frame
+coordinates ``(p·e, p·d)``.
+
+Contacts
+--------
+The *rear boundary* is the part of the boundary whose outward normal n has
+n·d < 0.  For a lateral offset s the line {s e + t d} enters the polygon
+through the rear boundary at t(s) = max over rear edges of
+(c_i − s n_i·e)/(n_i·d) (the polygon is {p : n_i·p ≤ c_i}); the entering
+edge is the arg-max.  The two contacts are at s = −w (left, r_Lx = −w < 0)
+and s = +w (right, r_Rx = +w > 0), at equal distance w from the line
+through G along d, as (27) requires.  Both robots push along d; a contact
+can transmit that force iff d lies in its friction cone of half-angle
+atan μ_c about the inward normal −n:
+
+    cone margin = d·(−n) − cos(atan μ_c) = d·(−n) − 1/√(1 + μ_c²)  ≥ 0.
+
+Choice of w
+-----------
+The lateral half-width available on both sides of the centre line is
+W = min(−min_v v·e, max_v v·e).  The desired offset is ``w`` if given
+(clipped to [0, W]), else ``width_fraction · W`` (default 0.5: a
+moment arm that lets the robots steer while keeping r = ‖r‖ moderate,
+since (23) requires |ω| ≤ v/r).  Candidates are that offset and a grid of
+``n_candidates`` offsets inside (0, W); a candidate is *clear* when both
+contacts are at least ``vertex_clearance · R`` (R = largest vertex radius)
+from every vertex, so no contact sits on a corner where the normal is
+undefined.  Chosen: among clear candidates whose two cone margins are ≥ 0,
+the one closest to the desired offset (the desired one itself when it
+qualifies); if none qualifies, the clear candidate with the largest margin,
+and ``feasible`` is False.  No exceptions under ``jit``: infeasibility is a
+flag.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .gains import _concrete
+from .law import _scalar, wrap_angle
+
+__all__ = [
+    "PushingPoints",
+    "box_polygon",
+    "regular_polygon",
+    "edge_normals",
+    "rear_contact",
+    "pushing_points",
+    "cone_margin",
+    "face_direction_intervals",
+    "box_direction_intervals",
+]
+
+_REAR_TOL = 1e-9
+
+
+class PushingPoints(NamedTuple):
+    """Result of :func:`pushing_points` (row 0 left robot, row 1 right).
+
+    points        (2, 2) contact points, body frame
+    r             (2, 2) (r_x, r_y) of G → contact in the motion frame
+                  (r[0, 0] = r_Lx = −w < 0, r[1, 0] = r_Rx = +w > 0)
+    normals       (2, 2) inward unit normals at the contacts, body frame
+    edges         (2,)   index of the edge (v_i → v_{i+1}) each contact is on
+    w             ()     the lateral offset used
+    cone_margins  (2,)   d·(−n) − cos(atan μ_c) per contact
+    margin        ()     min of cone_margins
+    clear         ()     both contacts keep the vertex clearance
+    feasible      ()     clear and margin ≥ 0
+    """
+
+    points: jnp.ndarray
+    r: jnp.ndarray
+    normals: jnp.ndarray
+    edges: jnp.ndarray
+    w: jnp.ndarray
+    cone_margins: jnp.ndarray
+    margin: jnp.ndarray
+    clear: jnp.ndarray
+    feasible: jnp.ndarray
+
+
+# --------------------------------------------------------------------------
+# polygons
+# --------------------------------------------------------------------------
+
+def box_polygon(a=0.5, b=0.4):
+    """Rectangle with half-extents (a along body x, b along body y), CCW.
+
+    Default: the 1.0 m × 0.8 m box; pushing along δ = 0 acts on its
+    y = −b face (1.0 m wide).
+    """
+    a = jnp.asarray(a, dtype=jnp.result_type(float))
+    b = jnp.asarray(b, dtype=a.dtype)
+    return jnp.stack([jnp.stack([-a, -b]), jnp.stack([a, -b]),
+                      jnp.stack([a, b]), jnp.stack([-a, b])])
+
+
+def regular_polygon(n: int, radius=1.0, rotation=0.0):
+    """Regular n-gon, CCW, vertex k at angle rotation + 2πk/n from body +x."""
+    ang = rotation + 2.0 * math.pi * jnp.arange(n) / n
+    return radius * jnp.stack([jnp.cos(ang), jnp.sin(ang)], axis=-1)
+
+
+def _check_polygon(polygon):
+    polygon = jnp.asarray(polygon)
+    if polygon.ndim != 2 or polygon.shape[1] != 2 or polygon.shape[0] < 3:
+        raise ValueError(
+            f"polygon must have shape (N, 2) with N >= 3 (one unbatched polygon), "
+            f"got {polygon.shape}")
+    if not jnp.issubdtype(polygon.dtype, jnp.floating):
+        polygon = polygon.astype(jnp.result_type(float))
+    p = _concrete(polygon)
+    if p is not None:
+        q = np.roll(p, -1, axis=0)
+        cross_edges = (q - p)[:, 0] * (np.roll(q, -1, axis=0) - q)[:, 1] - \
+            (q - p)[:, 1] * (np.roll(q, -1, axis=0) - q)[:, 0]
+        scale = max(float(np.max(np.abs(p))), 1e-300) ** 2
+        if np.any(cross_edges <= -1e-12 * scale):
+            raise ValueError("polygon must be convex with vertices in counter-clockwise order")
+        # G (the origin) strictly inside: every edge line has G on its inner side
+        t = q - p
+        n = np.stack([t[:, 1], -t[:, 0]], axis=-1)
+        c = np.sum(n * p, axis=-1)
+        if np.any(c <= 0):
+            raise ValueError("polygon must contain its centre of mass G = (0, 0) strictly inside")
+    return polygon
+
+
+def edge_normals(polygon):
+    """Outward unit normals (N, 2) and offsets c (N,) of the edges v_i → v_{i+1}.
+
+    The polygon is {p : n_i·p ≤ c_i}.
+    """
+    polygon = _check_polygon(polygon)
+    t = jnp.roll(polygon, -1, axis=0) - polygon
+    n = jnp.stack([t[:, 1], -t[:, 0]], axis=-1)
+    n = n / jnp.linalg.norm(n, axis=-1, keepdims=True)
+    c = jnp.sum(n * polygon, axis=-1)
+    return n, c
+
+
+def _frame(delta):
+    s, c = jnp.sin(delta), jnp.cos(delta)
+    d = jnp.stack([-s, c])
+    e = jnp.stack([c, s])
+    return d, e
+
+
+def _rear_point(n, c, d, e, s):
+    nd = n @ d
+    ne = n @ e
+    rear = nd < -_REAR_TOL
+    bound = jnp.where(rear, (c - s * ne) / jnp.where(rear, nd, -1.0), -jnp.inf)
+    i = jnp.argmax(bound)
+    t = bound[i]
+    return s * e + t * d, i, -n[i]
+
+
+def rear_contact(polygon, delta, s):
+    """Entry point of the line at lateral offset ``s`` through the rear boundary.
+
+    Returns (point (2,) body frame, edge index, inward normal (2,)).  ``s``
+    is the motion-frame x (negative = left); it must be within the
+    polygon's lateral extent.
+    """
+    polygon = _check_polygon(polygon)
+    delta = _scalar("delta", delta)
+    s = _scalar("s", s)
+    n, c = edge_normals(polygon)
+    d, e = _frame(delta)
+    return _rear_point(n, c, d, e, s)
+
+
+# --------------------------------------------------------------------------
+# pushing points
+# --------------------------------------------------------------------------
+
+def _candidates(polygon, delta, mu_c, w, width_fraction, vertex_clearance, n_candidates):
+    polygon = _check_polygon(polygon)
+    delta = _scalar("delta", delta).astype(polygon.dtype)
+    mu_c = _scalar("mu_c", mu_c).astype(polygon.dtype)
+    width_fraction = _scalar("width_fraction", width_fraction)
+    vertex_clearance = _scalar("vertex_clearance", vertex_clearance)
+    if int(n_candidates) < 1:
+        raise ValueError(f"n_candidates must be >= 1, got {n_candidates}")
+    n, c = edge_normals(polygon)
+    d, e = _frame(delta)
+    lateral = polygon @ e
+    W = jnp.minimum(-jnp.min(lateral), jnp.max(lateral))
+    if w is None:
+        w_des = width_fraction * W
+    else:
+        w_des = jnp.clip(_scalar("w", w), 0.0, W)
+    grid = W * (jnp.arange(n_candidates, dtype=polygon.dtype) + 0.5) / n_candidates
+    ws = jnp.concatenate([w_des[None].astype(polygon.dtype), grid])
+    cos_cone = 1.0 / jnp.sqrt(1.0 + mu_c * mu_c)
+    clearance = vertex_clearance * jnp.max(jnp.linalg.norm(polygon, axis=-1))
+
+    def one(wk):
+        pL, iL, nL = _rear_point(n, c, d, e, -wk)
+        pR, iR, nR = _rear_point(n, c, d, e, wk)
+        pts = jnp.stack([pL, pR])
+        nrm = jnp.stack([nL, nR])
+        mar = nrm @ d - cos_cone
+        dist = jnp.linalg.norm(pts[:, None, :] - polygon[None, :, :], axis=-1)
+        clear = (jnp.min(dist) >= clearance) & (wk > 0) & (wk < W)
+        return pts, nrm, jnp.stack([iL, iR]), mar, clear
+
+    pts, nrm, idx, mar, clear = jax.vmap(one)(ws)
+    pair = jnp.min(mar, axis=-1)
+    return dict(ws=ws, w_des=w_des, W=W, pts=pts, nrm=nrm, idx=idx, mar=mar,
+                pair=pair, clear=clear, d=d, e=e)
+
+
+def pushing_points(polygon, delta, mu_c, w=None, width_fraction=0.5,
+                   vertex_clearance=0.02, n_candidates: int = 33) -> PushingPoints:
+    """Two pushing points on the rear boundary for motion direction δ.
+
+    Parameters
+    ----------
+    polygon : (N, 2) convex, CCW, body frame centred at G.
+    delta : motion direction in the body frame, d = (−sin δ, cos δ).
+    mu_c : pusher–object friction coefficient (cone half-angle atan μ_c).
+    w : desired lateral offset (same units as polygon), or None for
+        ``width_fraction · W``.
+    vertex_clearance : minimum contact–vertex distance, as a fraction of
+        the largest vertex radius.
+    n_candidates : static size of the fallback grid of offsets.
+
+    See the module docstring for the selection rule.  jit/vmap/grad-able
+    (the gradient flows through the geometry of the chosen contacts).
+    """
+    C = _candidates(polygon, delta, mu_c, w, width_fraction, vertex_clearance, n_candidates)
+    ok = C["clear"] & (C["pair"] >= 0)
+    W = jnp.maximum(C["W"], 1e-30)
+    score = jnp.where(ok, 2.0 - jnp.abs(C["ws"] - C["w_des"]) / W,
+                      jnp.where(C["clear"], C["pair"] - 4.0, -10.0))
+    j = jnp.argmax(score)
+    pts = C["pts"][j]
+    r = jnp.stack([pts @ C["e"], pts @ C["d"]], axis=-1)
+    mar = C["mar"][j]
+    margin = jnp.min(mar)
+    clear = C["clear"][j]
+    return PushingPoints(points=pts, r=r, normals=C["nrm"][j], edges=C["idx"][j],
+                         w=C["ws"][j], cone_margins=mar, margin=margin, clear=clear,
+                         feasible=clear & (margin >= 0))
+
+
+def cone_margin(polygon, delta, mu_c, w=None, width_fraction=0.5,
+                vertex_clearance=0.02, n_candidates: int = 33):
+    """Best pair margin at δ: max over clear candidate offsets of min cone margin.
+
+    A scalar constraint for a direction search: ≥ 0 ⇔ ``pushing_points``
+    with the same arguments finds a feasible pair.  It is smooth in δ while
+    the contacts stay on the same faces (cos(δ − ψ_face) − cos(atan μ_c))
+    and jumps where the faces under the contacts change (as δ crosses a
+    diagonal of the box).  −4 when no candidate is clear.
+    """
+    C = _candidates(polygon, delta, mu_c, w, width_fraction, vertex_clearance, n_candidates)
+    return jnp.max(jnp.where(C["clear"], C["pair"], -4.0))
+
+
+# --------------------------------------------------------------------------
+# feasible direction intervals
+# --------------------------------------------------------------------------
+
+def face_direction_intervals(polygon, mu_c):
+    """For each edge, the δ-interval in which both contacts fit on it.
+
+    Edge i (v_i → v_{i+1}) with inward normal at angle ψ_i (−n_i = d(ψ_i))
+    can host both contacts (for small enough w) iff the centre line through
+    G along d leaves the polygon backwards through that edge's interior,
+    δ ∈ (γ_i − π, γ_{i+1} − π) with γ_v the θ-like angle of vertex v,
+    and its cone admits d, |δ − ψ_i| ≤ atan μ_c.  Returns
+    ``(lo (N,), hi (N,), nonempty (N,))`` with lo, hi in radians (lo near
+    ψ_i, not wrapped; hi may exceed π).
+
+    Pairs that straddle a vertex (contacts on two edges) are not listed;
+    for a rectangle this union is the whole feasible set (adjacent faces'
+    normals are 90° apart), for other polygons use ``cone_margin ≥ 0``.
+    """
+    polygon = _check_polygon(polygon)
+    mu_c = _scalar("mu_c", mu_c).astype(polygon.dtype)
+    n, _ = edge_normals(polygon)
+    psi = jnp.arctan2(n[:, 0], -n[:, 1])
+    gam = jnp.arctan2(-polygon[:, 0], polygon[:, 1])
+    gam_next = jnp.roll(gam, -1)
+    span = wrap_angle(gam_next - gam)
+    lo_rel = wrap_angle(gam - math.pi - psi)
+    hi_rel = lo_rel + span
+    beta = jnp.arctan(mu_c)
+    lo = psi + jnp.maximum(lo_rel, -beta)
+    hi = psi + jnp.minimum(hi_rel, beta)
+    return lo, hi, lo < hi
+
+
+def box_direction_intervals(a, b, mu_c):
+    """Closed form of ``face_direction_intervals`` for ``box_polygon(a, b)``.
+
+    Faces in the order of ``box_polygon``'s edges: y = −b (ψ = 0), x = a
+    (ψ = π/2), y = b (ψ = π), x = −a (ψ = −π/2).  Face f is feasible for
+    |δ − ψ_f| ≤ min(atan μ_c, h_f) with h_f = atan(a/b) for the y-faces and
+    atan(b/a) for the x-faces (the rear face switches where the centre
+    line crosses a corner, i.e. as δ crosses a diagonal).  Returns (4, 2).
+    """
+    a = _scalar("a", a)
+    b = _scalar("b", b)
+    beta = jnp.arctan(_scalar("mu_c", mu_c))
+    psi = jnp.array([0.0, 0.5 * math.pi, math.pi, -0.5 * math.pi], dtype=beta.dtype)
+    h = jnp.stack([jnp.arctan(a / b), jnp.arctan(b / a), jnp.arctan(a / b), jnp.arctan(b / a)])
+    half = jnp.minimum(beta, h)
+    return jnp.stack([psi - half, psi + half], axis=-1)

@@ -1,0 +1,98 @@
+"""The motion-direction choice of eq. (22).
+
+Rotating the motion direction by delta inside the object changes alpha_bar
+(and psi_bar = phi_bar - alpha_bar) but not rho_bar or phi_bar.  Eq. (22)
+picks delta minimising the Lyapunov function V of eq. (31)-(32),
+
+    V = rho_bar^2 / (2 k_rho) + k_phi (alpha_bar - phi_bar)^2 / (2 k_rho) + sin^2(alpha_bar) / 2,
+
+subject to condition (21), |alpha_bar| <= pi/2 and |psi_bar| <= pi/2.  The
+search is a dense grid over delta (jit- and vmap-friendly, no host loop)
+refined by a parabola through the best grid point's neighbours.  Further
+constraints enter as functions delta -> margin (>= 0 admissible), e.g. the
+friction cones of the pushing points.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple, Sequence
+
+import jax
+import jax.numpy as jnp
+
+
+def _wrap(a):
+    return jnp.pi - jnp.mod(jnp.pi - a, 2 * jnp.pi)
+
+
+class DirectionChoice(NamedTuple):
+    """delta: chosen direction (rad); feasible: any admissible delta exists;
+    value: V at delta; alpha_bar, psi_bar: the state for that delta."""
+
+    delta: jax.Array
+    feasible: jax.Array
+    value: jax.Array
+    alpha_bar: jax.Array
+    psi_bar: jax.Array
+
+
+def lyapunov_value(k_rho, k_phi, rho_bar, alpha_bar, phi_bar):
+    """V of eq. (31) with P of eq. (32)."""
+    psi = _wrap(phi_bar - alpha_bar)
+    return (rho_bar**2 + k_phi * psi**2) / (2 * k_rho) + 0.5 * jnp.sin(alpha_bar) ** 2
+
+
+def choose_direction(
+    gains,
+    rho_bar,
+    alpha0_bar,
+    phi_bar,
+    constraints: Sequence[Callable[[jax.Array], jax.Array]] = (),
+    n_grid: int = 1440,
+) -> DirectionChoice:
+    """Eq. (22): the motion direction delta minimising V subject to (21) and extra constraints.
+
+    Args:
+      gains: anything with ``k_rho`` and ``k_phi`` attributes.
+      rho_bar, phi_bar: the image state (independent of delta).
+      alpha0_bar: alpha_bar for delta = 0 (alpha_bar(delta) = alpha0_bar + delta).
+      constraints: functions of delta returning a margin, >= 0 when admissible.
+      n_grid: grid points over [-pi, pi) (static).
+
+    Returns:
+      DirectionChoice; ``feasible`` is False when no delta is admissible (then
+      delta is the least-infeasible grid point, for reporting only).
+    """
+    k_rho, k_phi = gains.k_rho, gains.k_phi
+    dtype = jnp.result_type(rho_bar, alpha0_bar, phi_bar, jnp.float32)
+    grid = jnp.linspace(-jnp.pi, jnp.pi, n_grid, endpoint=False, dtype=dtype)
+
+    def margin(delta):
+        alpha = _wrap(alpha0_bar + delta)
+        psi = _wrap(phi_bar - alpha)
+        m = jnp.minimum(jnp.pi / 2 - jnp.abs(alpha), jnp.pi / 2 - jnp.abs(psi))
+        for c in constraints:
+            m = jnp.minimum(m, c(delta))
+        return m
+
+    def value(delta):
+        return lyapunov_value(k_rho, k_phi, rho_bar, _wrap(alpha0_bar + delta), phi_bar)
+
+    m = jax.vmap(margin)(grid)
+    v = jax.vmap(value)(grid)
+    ok = m >= 0
+    feasible = jnp.any(ok)
+    i = jnp.where(feasible, jnp.argmin(jnp.where(ok, v, jnp.inf)), jnp.argmax(m))
+    # Parabolic refinement when both neighbours are admissible too.
+    h = grid[1] - grid[0]
+    im, ip = (i - 1) % n_grid, (i + 1) % n_grid
+    v0, vm, vp = v[i], v[im], v[ip]
+    den = vm - 2 * v0 + vp
+    step = jnp.where(den > 0, 0.5 * (vm - vp) / jnp.where(den > 0, den, 1.0), 0.0)
+    step = jnp.clip(step, -1.0, 1.0)
+    cand = grid[i] + step * h
+    use = feasible & ok[im] & ok[ip] & (margin(cand) >= 0) & (value(cand) <= v0)
+    delta = jnp.where(use, cand, grid[i])
+    alpha = _wrap(alpha0_bar + delta)
+    return DirectionChoice(delta=delta, feasible=feasible, value=value(delta), alpha_bar=alpha,
+                           psi_bar=_wrap(phi_bar - alpha))

@@ -1,0 +1,165 @@
+"""The control law and the robots' commands, eqs. (14), (17), (18), (27), (28).
+
+Every function acts on ONE sample (scalars, or (2,) vectors for pushing
+offsets); batch with ``jax.vmap``.  All are pure ``jax.numpy`` and can be
+``jit``-ed, ``vmap``-ed and differentiated.  Shapes are checked at trace
+time and a wrong shape raises ``ValueError`` naming the argument.
+
+Frames and signs (the convention of the whole ``control`` package)
+------------------------------------------------------------------
+*Motion frame* of the object: origin at the centre of mass G, **y along the
+chosen motion direction d**, **x to the right of d** (x = y × z with z up,
+so (x, y, z) is right-handed and the rotation ``w = ω z`` is positive
+counter-clockwise, as in (12)-(13)).  In world coordinates, with θ the
+motion direction's angle from world +y (counter-clockwise),
+``y_hat = d = (−sin θ, cos θ)`` and ``x_hat = (cos θ, sin θ)``.
+
+Pushing offsets ``r_L = (r_Lx, r_Ly)`` and ``r_R = (r_Rx, r_Ry)`` are the
+vectors G → P_L, G → P_R in that frame.  **The left robot has r_Lx < 0 and
+the right robot r_Rx > 0**; on the rear boundary both r_y < 0.  Then (27)
+``v_L = v + r_Lx ω`` makes the left robot the slower one when ω > 0
+(counter-clockwise, i.e. a left turn), which is why (24) uses ‖r_L‖ when
+ω > 0: the left robot's speed is the one that can reach zero first.
+
+On the controller side all lengths are in the similarity plane (units of
+the object's own size L: ρ̄, r̄); the functions are plain kinematics and
+work identically in metres on the simulator side.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax.numpy as jnp
+
+from .gains import Gains
+
+__all__ = [
+    "wrap_angle",
+    "object_command",
+    "pushing_point_velocities",
+    "robot_speeds",
+    "robot_turn_rates",
+]
+
+
+# --------------------------------------------------------------------------
+# shape checks (trace time)
+# --------------------------------------------------------------------------
+
+def _scalar(name: str, x):
+    x = jnp.asarray(x)
+    if x.ndim != 0:
+        raise ValueError(
+            f"{name} must be a scalar (one unbatched sample; use jax.vmap for "
+            f"batches), got shape {x.shape}")
+    return x
+
+
+def _shaped(name: str, x, shape: tuple[int, ...]):
+    x = jnp.asarray(x)
+    if x.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got {x.shape}")
+    return x
+
+
+def _gains_scalars(gains: Gains, names=Gains._fields) -> list:
+    if not isinstance(gains, Gains):
+        raise TypeError(f"gains must be a Gains NamedTuple, got {type(gains).__name__}")
+    return [_scalar(f"gains.{n}", getattr(gains, n)) for n in names]
+
+
+# --------------------------------------------------------------------------
+
+def wrap_angle(a):
+    """Wrap an angle (any shape) to (−π, π].
+
+    ``a − 2π ceil((a − π) / 2π)``: exact at ±π (both map to +π) and with
+    derivative 1 everywhere except on the cut.
+    """
+    a = jnp.asarray(a)
+    two_pi = 2.0 * math.pi
+    return a - two_pi * jnp.ceil((a - math.pi) / two_pi)
+
+
+def object_command(gains: Gains, rho_bar, alpha_bar, phi_bar):
+    """The object's desired twist (v, ω) from the similarity-space state.
+
+    (17)  v = k_ρ ρ̄ cos ᾱ
+    (18)  ω = k_φ φ̄ − k_α ᾱ
+
+    ``rho_bar`` ≥ 0 is in similarity units (object sizes), the angles in
+    radians and expected in (−π, π] (they are used as given: wrapping
+    here would put a jump into the law at ±π that the stability analysis
+    of (20) excludes).  ``v`` is in similarity units per second, ``ω`` in
+    rad/s, positive counter-clockwise.
+    """
+    k_rho, k_alpha, k_phi = _gains_scalars(gains, ("k_rho", "k_alpha", "k_phi"))
+    rho_bar = _scalar("rho_bar", rho_bar)
+    alpha_bar = _scalar("alpha_bar", alpha_bar)
+    phi_bar = _scalar("phi_bar", phi_bar)
+    v = k_rho * rho_bar * jnp.cos(alpha_bar)
+    omega = k_phi * phi_bar - k_alpha * alpha_bar
+    return v, omega
+
+
+def pushing_point_velocities(v, omega, r_L, r_R):
+    """Velocities of the two pushing points in the motion frame, eq. (14).
+
+    From (12)-(13) with Ġ = v y and w = ω z:  v_P = Ġ + w × r, i.e.
+
+        v_P = [[0, −r_y], [1, r_x]] @ [v, ω] = (−r_y ω,  v + r_x ω).
+
+    Returns a (2, 2) array, row 0 the left point P_L, row 1 the right
+    point P_R, columns (x, y) of the motion frame.  The x-components
+    −r_y ω are the contacts' sideways sliding, which a non-holonomic robot
+    pushing along y cannot follow; (27) keeps the y-components only.
+    """
+    v = _scalar("v", v)
+    omega = _scalar("omega", omega)
+    r_L = _shaped("r_L", r_L, (2,))
+    r_R = _shaped("r_R", r_R, (2,))
+    r = jnp.stack([r_L, r_R])                      # (2, 2)
+    vx = -r[:, 1] * omega
+    vy = v + r[:, 0] * omega
+    return jnp.stack([vx, vy], axis=-1)
+
+
+def robot_speeds(v, omega, r_Lx, r_Rx):
+    """Linear speeds of the two robots, eq. (27).
+
+        v_L = v + r_Lx ω,   v_R = v + r_Rx ω
+
+    the y-components of (14).  ``r_Lx < 0`` (left), ``r_Rx > 0`` (right);
+    with the points at equal distance from the line through G along y
+    (r_Lx = −r_Rx) the mean of the two speeds is v and their difference
+    over r_Rx − r_Lx is ω.  Negative values mean pulling: see
+    ``conditions.angular_speed_margin`` for condition (23).
+    """
+    v = _scalar("v", v)
+    omega = _scalar("omega", omega)
+    r_Lx = _scalar("r_Lx", r_Lx)
+    r_Rx = _scalar("r_Rx", r_Rx)
+    return v + r_Lx * omega, v + r_Rx * omega
+
+
+def robot_turn_rates(gains: Gains, alpha_L, alpha_R, omega=0.0, feedforward=False):
+    """Angular speeds of the two robots, eq. (28), optional feed-forward.
+
+        (28)  ω_i = −k_ω α_i                 (feedforward off, the paper)
+              ω_i = −k_ω α_i + ω             (feedforward on)
+
+    ``alpha_i`` is robot i's heading error relative to the object's motion
+    direction: α_i = θ_i − θ_d, both angles measured like θ
+    (counter-clockwise), wrapped here to (−π, π].  Since the motion
+    direction turns at the object's ω, α̇_i = ω_i − ω: without feed-forward
+    the heading lags by ω/k_ω in steady state; with it α_i decays like
+    exp(−k_ω t).  ``feedforward`` may be a Python bool or a traced boolean
+    / 0-1 array (so it can be swept).
+    """
+    (k_omega,) = _gains_scalars(gains, ("k_omega",))
+    alpha_L = wrap_angle(_scalar("alpha_L", alpha_L))
+    alpha_R = wrap_angle(_scalar("alpha_R", alpha_R))
+    omega = _scalar("omega", omega)
+    ff = _scalar("feedforward", feedforward).astype(jnp.result_type(omega, float))
+    return -k_omega * alpha_L + ff * omega, -k_omega * alpha_R + ff * omega

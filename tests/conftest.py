@@ -1,0 +1,21 @@
+"""Test-wide settings.
+
+float64 is enabled for every test process, so that test order under
+pytest-xdist never changes a result; float32 tests pass float32 inputs
+explicitly and check that the output stays float32.
+"""
+
+import os
+import sys
+
+os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+
+import jax  # noqa: E402
+
+jax.config.update("jax_enable_x64", True)
+sys.path.insert(0, os.path.dirname(__file__))
+
+from hypothesis import settings  # noqa: E402
+
+settings.register_profile("ci", deadline=None, max_examples=40, derandomize=True)
+settings.load_profile("ci")

@@ -1,0 +1,171 @@
+"""Tests of the control law (17)-(18), (14), (27), (28) and the gains."""
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from pushvs_jax.control.gains import Gains, default_gains, validate_gains
+from pushvs_jax.control.law import (
+    object_command,
+    pushing_point_velocities,
+    robot_speeds,
+    robot_turn_rates,
+    wrap_angle,
+)
+
+
+def test_default_gains_values():
+    g = default_gains()
+    assert (g.k_rho, g.k_alpha, g.k_phi, g.k_omega) == (0.1, 0.65, 0.3, 2.0)
+    assert validate_gains(g) is g
+
+
+@pytest.mark.parametrize("field", Gains._fields)
+@pytest.mark.parametrize("bad", [0.0, -0.1, float("nan")])
+def test_validate_gains_names_bad_gain(field, bad):
+    g = default_gains()._replace(**{field: bad})
+    with pytest.raises(ValueError, match=field):
+        validate_gains(g)
+
+
+def test_validate_gains_batched_and_traced():
+    g = Gains(jnp.array([0.1, 0.2]), jnp.array([0.6, 0.7]), jnp.array([0.3, 0.3]), 2.0)
+    validate_gains(g)
+    with pytest.raises(ValueError, match="k_alpha"):
+        validate_gains(g._replace(k_alpha=jnp.array([0.6, -1.0])))
+    # traced values pass through silently
+    jax.jit(lambda kr: validate_gains(default_gains()._replace(k_rho=kr)).k_rho)(-1.0)
+
+
+def test_object_command_hand_values():
+    g = default_gains()
+    v, w = object_command(g, 2.0, 0.3, -0.5)
+    assert v == pytest.approx(0.1 * 2.0 * math.cos(0.3), abs=1e-15)   # (17)
+    assert w == pytest.approx(0.3 * -0.5 - 0.65 * 0.3, abs=1e-15)      # (18)
+    v, w = object_command(g, 7.0, 0.0, 0.0)
+    assert (float(v), float(w)) == pytest.approx((0.7, 0.0))
+    v, w = object_command(g, 1.0, math.pi / 2, 1.0)
+    assert abs(float(v)) < 1e-15 and float(w) == pytest.approx(0.3 - 0.65 * math.pi / 2)
+
+
+def test_pushing_point_velocities_hand_values():
+    r_L = jnp.array([-0.25, -0.4])
+    r_R = jnp.array([0.25, -0.4])
+    vel = pushing_point_velocities(1.0, 0.5, r_L, r_R)
+    np.testing.assert_allclose(vel, [[0.2, 0.875], [0.2, 1.125]], atol=1e-15)
+
+
+def test_14_is_rigid_body_motion_in_the_motion_frame():
+    """(14) is d/dt of G + R(θ) r expressed in the frame (x right of d, y = d)."""
+    theta0, v, w = 0.7, 0.8, -0.3
+    r = jnp.array([-0.3, -0.45])
+
+    def world_point(t):
+        th = theta0 + w * t
+        G = v * t * jnp.array([-jnp.sin(theta0), jnp.cos(theta0)])  # straight-line part
+        # exact G for the arc is not needed at t = 0: dG/dt(0) = v d(theta0)
+        R = jnp.array([[jnp.cos(th), -jnp.sin(th)], [jnp.sin(th), jnp.cos(th)]])
+        return G + R @ r
+
+    vel_world = jax.jacfwd(world_point)(0.0)
+    R0 = jnp.array([[math.cos(theta0), -math.sin(theta0)], [math.sin(theta0), math.cos(theta0)]])
+    # motion frame axes in world: x = R0 e1 = (cos, sin) (right of d), y = R0 e2 = d
+    assert np.allclose(R0[:, 1], [-math.sin(theta0), math.cos(theta0)])
+    vel_motion = R0.T @ vel_world
+    vel14 = pushing_point_velocities(v, w, r, -r)[0]
+    np.testing.assert_allclose(vel_motion, vel14, atol=1e-14)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_14_and_27_agree_for_symmetric_points(seed):
+    rng = np.random.default_rng(seed)
+    v, w = rng.uniform(0, 1), rng.uniform(-1, 1)
+    wl = rng.uniform(0.05, 0.5)
+    r_L = jnp.array([-wl, -rng.uniform(0.1, 0.6)])
+    r_R = jnp.array([wl, -rng.uniform(0.1, 0.6)])
+    vel = pushing_point_velocities(v, w, r_L, r_R)
+    vL, vR = robot_speeds(v, w, r_L[0], r_R[0])
+    np.testing.assert_allclose(vel[:, 1], [vL, vR], atol=1e-15)
+    # equal distance from the centre line: mean speed is v, difference gives ω
+    assert (vL + vR) / 2 == pytest.approx(v, abs=1e-14)
+    assert (vR - vL) / (r_R[0] - r_L[0]) == pytest.approx(w, abs=1e-13)
+
+
+def test_sign_convention_left_is_slower_in_a_left_turn():
+    # ω > 0 (counter-clockwise) with r_Lx < 0: the left robot is the slow one (24)
+    vL, vR = robot_speeds(0.2, 0.4, -0.3, 0.3)
+    assert float(vL) < float(vR)
+    assert float(vL) == pytest.approx(0.2 - 0.12)
+
+
+def test_wrap_angle():
+    a = jnp.array([0.0, math.pi, -math.pi, 3 * math.pi, -3 * math.pi + 0.1, 7.0, -7.0, 1e-3])
+    out = wrap_angle(a)
+    assert np.all(out > -math.pi) and np.all(out <= math.pi)
+    np.testing.assert_allclose(np.cos(out), np.cos(a), atol=1e-12)
+    np.testing.assert_allclose(np.sin(out), np.sin(a), atol=1e-12)
+    assert float(wrap_angle(math.pi)) == pytest.approx(math.pi)
+    assert float(wrap_angle(-math.pi)) == pytest.approx(math.pi)
+    assert float(jax.grad(wrap_angle)(5.0)) == 1.0
+
+
+def test_robot_turn_rates():
+    g = default_gains()
+    wL, wR = robot_turn_rates(g, 0.1, -0.2)                           # (28)
+    assert (float(wL), float(wR)) == pytest.approx((-0.2, 0.4))
+    wL, wR = robot_turn_rates(g, 0.1, -0.2, omega=0.05, feedforward=True)
+    assert (float(wL), float(wR)) == pytest.approx((-0.15, 0.45))
+    wL, _ = robot_turn_rates(g, 0.1, -0.2, omega=0.05)                 # off by default
+    assert float(wL) == pytest.approx(-0.2)
+    # wrapping: an error of 2π − 0.1 is an error of −0.1
+    wL, _ = robot_turn_rates(g, 2 * math.pi - 0.1, 0.0)
+    assert float(wL) == pytest.approx(0.2)
+    # feedforward as a traced flag
+    f = jax.jit(lambda ff: robot_turn_rates(g, 0.0, 0.0, 1.0, ff)[0])
+    assert float(f(True)) == 1.0 and float(f(False)) == 0.0
+
+
+def test_jit_vmap_grad():
+    g = default_gains()
+    rho = jnp.linspace(0.5, 8.0, 7)
+    al = jnp.linspace(-1.0, 1.0, 7)
+    ph = jnp.linspace(-2.0, 2.0, 7)
+    v, w = jax.jit(jax.vmap(object_command, in_axes=(None, 0, 0, 0)))(g, rho, al, ph)
+    np.testing.assert_allclose(v, 0.1 * rho * np.cos(al), atol=1e-14)
+    np.testing.assert_allclose(w, 0.3 * ph - 0.65 * al, atol=1e-14)
+    # vmap over gains (a sweep)
+    gb = Gains(jnp.array([0.1, 0.2]), jnp.array([0.6, 0.7]), jnp.array([0.3, 0.25]), jnp.array([2.0, 3.0]))
+    v, w = jax.vmap(object_command, in_axes=(0, None, None, None))(gb, 2.0, 0.1, 0.2)
+    np.testing.assert_allclose(v, np.array([0.1, 0.2]) * 2 * np.cos(0.1))
+    wl, _ = jax.vmap(robot_turn_rates, in_axes=(0, None, None))(gb, 0.1, 0.0)
+    np.testing.assert_allclose(wl, [-0.2, -0.3])
+    # grads w.r.t. gains and state
+    dv = jax.grad(lambda kr: object_command(g._replace(k_rho=kr), 2.0, 0.3, 0.0)[0])(0.1)
+    assert float(dv) == pytest.approx(2.0 * math.cos(0.3))
+    dw = jax.grad(lambda a: object_command(g, 2.0, a, 0.0)[1])(0.3)
+    assert float(dw) == pytest.approx(-0.65)
+    J = jax.jacfwd(lambda x: pushing_point_velocities(x[0], x[1], jnp.array([-0.2, -0.4]),
+                                                      jnp.array([0.2, -0.4])))(jnp.array([1.0, 0.1]))
+    np.testing.assert_allclose(J[0], [[0.0, 0.4], [1.0, -0.2]])
+    vs = jax.jit(jax.vmap(robot_speeds, in_axes=(0, 0, None, None)))(jnp.ones(3), jnp.arange(3.0), -0.2, 0.2)
+    np.testing.assert_allclose(vs[0], [1.0, 0.8, 0.6])
+
+
+def test_shape_errors_name_the_argument():
+    g = default_gains()
+    with pytest.raises(ValueError, match="rho_bar"):
+        object_command(g, jnp.ones(3), 0.0, 0.0)
+    with pytest.raises(ValueError, match="r_L"):
+        pushing_point_velocities(1.0, 0.0, jnp.ones(3), jnp.ones(2))
+    with pytest.raises(ValueError, match="r_Rx"):
+        robot_speeds(1.0, 0.0, 0.1, jnp.ones(2))
+    with pytest.raises(ValueError, match="alpha_R"):
+        robot_turn_rates(g, 0.0, jnp.ones(2))
+    with pytest.raises(ValueError, match="gains.k_rho"):
+        object_command(g._replace(k_rho=jnp.ones(2)), 1.0, 0.0, 0.0)
