@@ -11,15 +11,13 @@ Public API, by room (see the README for the architecture):
 
 from .vision import *  # noqa: F401,F403
 from .vision import __all__ as _vision_all
-from .control.direction import DirectionChoice, choose_direction, lyapunov_value
+from .control import *  # noqa: F401,F403
+from .control import __all__ as _control_all
 from .sim.camera import Camera, add_pixel_noise, camera_center, focal_from_fov, look_at, plane_homography, project
 
 __version__ = "0.1.0"
 
-__all__ = list(_vision_all) + [
-    "DirectionChoice",
-    "choose_direction",
-    "lyapunov_value",
+__all__ = list(_vision_all) + list(_control_all) + [
     "Camera",
     "add_pixel_noise",
     "camera_center",

@@ -11,6 +11,7 @@ from .rectification import (
     RectifierLevel,
     RectifierMode,
     RectifierState,
+    affine_rectifier,
     affine_residuals,
     det_normalise,
     dual_conic,

@@ -119,7 +119,8 @@ def image_state(target_q, current_q, T, delta=0.0, weights=None) -> ImageState:
     rho = safe_norm(pos)
     theta = phi + delta
     # beta: bearing of the target from the object, (-sin b, cos b) = -pos / rho.
-    has_rho = rho > jnp.finfo(dtype).eps
+    # alpha is undefined at the target itself; report 0 there (theta = beta).
+    has_rho = rho > 1e3 * jnp.finfo(dtype).eps
     px = jnp.where(has_rho, pos[0], 0.0)
     py = jnp.where(has_rho, pos[1], -1.0)
     beta = jnp.where(has_rho, jnp.arctan2(px, -py), theta)

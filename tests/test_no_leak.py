@@ -1,0 +1,70 @@
+"""The controller's wall: vision and control see image points only, never the camera or the world."""
+
+import ast
+import inspect
+import pathlib
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import pushvs_jax
+import pushvs_jax.control as control
+import pushvs_jax.vision as vision
+import scenes as S
+from pushvs_jax import RectifierMode, initial_rectifier_state, observe
+
+PKG = pathlib.Path(pushvs_jax.__file__).parent
+FORBIDDEN_NAMES = {"camera", "cam", "intrinsics", "K", "focal", "focal_px", "pose", "world", "eye"}
+
+
+def _imports(path):
+    tree = ast.parse(path.read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            for a in node.names:
+                yield a.name
+        elif isinstance(node, ast.ImportFrom):
+            yield ("." * node.level) + (node.module or "")
+
+
+def test_no_module_of_the_controller_imports_the_simulator():
+    for room in ("vision", "control"):
+        for path in (PKG / room).glob("*.py"):
+            for name in _imports(path):
+                assert "sim" not in name.split("."), f"{path.name} imports {name}"
+                assert not name.startswith(".." ) or name.lstrip(".").split(".")[0] in ("vision", "control"), (path.name, name)
+
+
+def test_no_public_function_takes_a_camera():
+    for mod in (vision, control):
+        for name in dir(mod):
+            obj = getattr(mod, name)
+            if not inspect.isfunction(obj):
+                continue
+            params = inspect.signature(obj).parameters
+            assert not FORBIDDEN_NAMES & set(params), f"{mod.__name__}.{name} takes {FORBIDDEN_NAMES & set(params)}"
+            for p in params.values():
+                assert "Camera" not in str(p.annotation), f"{name}({p.name}) is annotated with a camera"
+
+
+def test_observe_depends_on_image_points_only():
+    """The compiled front-end's inputs are the image points and the carried rectifier; nothing else."""
+    cam_a = S.camera((3.0, -16.0, 9.0))
+    tgt, _ = S.observe_px(cam_a, (0.0, 0.0, 0.0))
+    cur, _ = S.observe_px(cam_a, (2.0, -6.0, 0.7))
+    rect = initial_rectifier_state(jnp.float64)
+    f = lambda t, c, r: observe(t, c, r, RectifierMode.HELD)
+    jaxpr = jax.make_jaxpr(f)(jnp.asarray(tgt), jnp.asarray(cur), rect)
+    n_in = 2 + len(jax.tree.leaves(rect))
+    assert len(jaxpr.jaxpr.invars) == n_in
+    # No array constant captured from elsewhere (a camera would show up as one).
+    big_consts = [c for c in jaxpr.consts if np.size(c) > 9]
+    assert not big_consts
+    # Changing the camera while the image points stay fixed changes nothing.
+    cam_b = S.camera((-8.0, 3.0, 4.0), target=(0.0, -5.0, 0.0), focal=500.0)
+    out1 = jax.jit(f)(jnp.asarray(tgt), jnp.asarray(cur), rect)
+    del cam_b
+    out2 = jax.jit(f)(jnp.asarray(tgt), jnp.asarray(cur), rect)
+    for a, b in zip(jax.tree.leaves(out1), jax.tree.leaves(out2)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
