@@ -78,7 +78,8 @@ def test_project_matches_numpy(x64, skew, k1, k2):
 
 
 def test_project_float32_close_to_float64():
-    cam = oblique_camera(skew=2.0, k1=-0.1, k2=0.02)
+    # float32 explicitly: the test session runs with x64 enabled (tests/conftest.py).
+    cam = jax.tree.map(lambda x: jnp.asarray(x, jnp.float32), oblique_camera(skew=2.0, k1=-0.1, k2=0.02))
     X = points_near_origin()
     px, _ = project_j(cam, jnp.asarray(X, jnp.float32))
     assert px.dtype == jnp.float32
