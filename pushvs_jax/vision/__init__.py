@@ -25,6 +25,6 @@ from .rectification import (
     similarity_residuals,
     update_rectifier,
 )
-from .state import ImageState, image_state, similarity_points, wrap
+from .state import ImageState, canonical_points, heading_from_markers, image_state, similarity_points, target_polygon, wrap
 
 __all__ = [name for name in dir() if not name.startswith("_")]

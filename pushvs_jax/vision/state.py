@@ -127,3 +127,34 @@ def image_state(target_q, current_q, T, delta=0.0, weights=None) -> ImageState:
     alpha = wrap(theta - beta)
     psi = wrap(phi - alpha)
     return ImageState(rho_bar=rho, alpha_bar=alpha, phi_bar=phi, psi_bar=psi, position=pos, scale=L)
+
+
+def canonical_points(target_q, T, q):
+    """Points q (M, 2) in the target frame of ``image_state`` (units of L).
+
+    Points on any plane parallel to the object's face (robot markers, say)
+    land in a similarity of the world with the *same* orientation: parallel
+    planes share their vanishing line and circular points.  Directions read
+    here are therefore world directions, measured in the target frame.
+    """
+    check_points("target_q", target_q, n_min=3)
+    P_T = similarity_points(T, target_q)
+    g_T, L, ce, se = target_frame(P_T, jnp.ones((target_q.shape[0],), P_T.dtype))
+    P = similarity_points(T, q)
+    return _rot(ce, -se, P - g_T) / jnp.where(L > jnp.finfo(P.dtype).tiny, L, 1.0)
+
+
+def target_polygon(target_q, T):
+    """The target features in the target frame (units of L): the controller's model of the object."""
+    return canonical_points(target_q, T, target_q)
+
+
+def heading_from_markers(target_q, T, rear_q, front_q):
+    """Heading of a robot (rad, measured like theta) from its rear and front markers (each (M, 2)).
+
+    Several marker pairs (one per robot) are handled at once; returns (M,).
+    """
+    rear = canonical_points(target_q, T, rear_q)
+    front = canonical_points(target_q, T, front_q)
+    d = front - rear
+    return jnp.arctan2(-d[:, 0], d[:, 1])

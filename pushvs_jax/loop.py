@@ -1,0 +1,317 @@
+"""The closed loop as one ``jax.lax.scan``: plant -> camera -> vision -> law -> robots -> plant.
+
+``rollout(params, settings)`` runs one rollout; ``batched_rollout(settings)``
+returns the jitted, vmapped function over a batch of ``RolloutParams`` (one
+compilation per settings, whatever the batch holds).  The camera runs at its
+own rate: the commands of one camera frame are held over ``substeps`` plant
+steps.  Per-rollout summaries are reduced on the device inside the scan;
+trajectories, decimated, only when ``settings.record_every`` > 0.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from .control import Gains, angular_speed_margin, choose_direction, cone_margin, object_command, pushing_points
+from .control import robot_speeds, robot_turn_rates
+from .failures import Failure
+from .sim.camera import Camera, add_pixel_noise, project
+from .sim.ideal import IdealState, faces_of, ideal_step, robot_poses
+from .sim.scene import box_features, object_features_world, robot_markers_world
+from .vision import (
+    RectifierLevel,
+    RectifierMode,
+    VisionStatus,
+    estimate_homography,
+    fuse_rectifiers,
+    heading_from_markers,
+    initial_rectifier_state,
+    normalise_points,
+    normaliser,
+    observe,
+    rectify_frame,
+    target_polygon,
+    wrap,
+)
+
+
+@dataclasses.dataclass(frozen=True)
+class LoopSettings:
+    """Options that shape the compiled program (static).  Times in frames of the camera."""
+
+    n_frames: int = 1200  # camera frames in the horizon
+    substeps: int = 5  # plant steps per camera frame
+    dt: float = 0.02  # plant time step (s)
+    record_every: int = 0  # camera frames per trajectory sample (0: summary only)
+    mode: RectifierMode = RectifierMode.FUSED
+    calibration_views: int = 8  # views of the object turned in place, fused before the run (held/fused)
+    feature_kind: str = "corners"
+    choose_direction: bool = True  # eq. (22); False: delta = 0
+    friction_cones: bool = True  # add the pushing points' friction cones to (22)
+    strict_angular_speed: bool = False  # (23) violated is a failure, not only counted
+    feedforward: bool = False  # the object's omega fed forward into (28)
+    frame_gate: float = 0.2
+    hold_gate: float = 0.5
+    rho_frac: float = 0.01  # converged: rho < rho_frac * rho_0 ...
+    phi_tol: float = 0.5 * 3.141592653589793 / 180  # ... and |phi| < phi_tol (rad)
+    degenerate_grace: int = 20  # camera frames of "vision degenerate" tolerated
+    offset_fraction: float = 0.5  # pushing points' lateral offset, fraction of the available half-width
+    robot_radius: float = 0.15
+    marker_height: float = 0.3
+    marker_spacing: float = 0.2
+    dtype: str = "float32"
+
+    @property
+    def camera_dt(self) -> float:
+        return self.substeps * self.dt
+
+
+class RolloutParams(NamedTuple):
+    """Per-rollout inputs (all leaves arrays: vmap over any of them)."""
+
+    start: jax.Array  # (3,) x, y (m), body angle (rad)
+    camera: Camera
+    gains: Gains
+    key: jax.Array  # PRNG key for pixel noise
+    noise_px: jax.Array  # pixel noise std (px)
+    mu_c: jax.Array  # robot-object friction
+    box: jax.Array  # (3,) box size (m): width (body x), depth (body y), height
+    max_speed: jax.Array  # robots' speed limit (m/s)
+    max_turn: jax.Array  # robots' turn-rate limit (rad/s)
+
+
+class Summary(NamedTuple):
+    converged: jax.Array
+    t_converge: jax.Array  # s (NaN if never)
+    final_pos_err: jax.Array  # m
+    final_ori_err: jax.Array  # rad
+    min_push_speed: jax.Array  # m/s, min over both robots and time
+    max_abs_alpha: jax.Array  # rad, the controller's |alpha_bar|
+    max_drift: jax.Array  # m, largest contact slide along its face
+    n_viol_21: jax.Array  # camera frames violating (21)
+    n_viol_23: jax.Array  # camera frames violating (23)
+    n_affine: jax.Array  # camera frames on an affine-only rectifier
+    failure: jax.Array  # Failure code
+    t_failure: jax.Array  # s (NaN if none)
+    delta: jax.Array  # chosen motion direction (rad)
+    rho0: jax.Array  # initial distance (m)
+
+
+def _dtype(settings):
+    return jnp.float32 if settings.dtype == "float32" else jnp.float64
+
+
+CALIB_RADIUS = 1.0  # m: calibration views are taken around the target position
+
+
+def calibration_poses(n, dtype):
+    """The object turned through |theta| in [30, 150] deg at points around the target: the fused rectifier's views."""
+    k = jnp.arange(n, dtype=dtype)
+    ang = 2 * jnp.pi * k / jnp.maximum(n, 1)
+    th = jnp.where(k % 2 == 0, 1.0, -1.0) * jnp.deg2rad(30.0 + 120.0 * k / jnp.maximum(n - 1, 1))
+    return jnp.stack([CALIB_RADIUS * jnp.cos(ang), CALIB_RADIUS * jnp.sin(ang), th], axis=1)
+
+
+def rollout(params: RolloutParams, settings: LoopSettings):
+    """One closed-loop rollout on the ideal plant.  Returns (Summary, trajectory dict or None)."""
+    dt_ = _dtype(settings)
+    p = jax.tree.map(lambda x: jnp.asarray(x, dt_) if jnp.issubdtype(jnp.asarray(x).dtype, jnp.floating) else x, params)
+    cam, g = p.camera, p.gains
+    mode = RectifierMode(settings.mode)
+    kind = settings.feature_kind
+    k_target, k_calib, k_run = jax.random.split(p.key, 3)
+
+    def see(pose, key):
+        px, vis = project(cam, object_features_world(pose, p.box, kind))
+        return add_pixel_noise(key, px, p.noise_px), vis
+
+    # The target image: the object at rest at the target pose.
+    target_px, target_vis = see(jnp.zeros(3, dt_), k_target)
+    nrm = normaliser(target_px)
+    tq = normalise_points(nrm, target_px)
+
+    # Calibration (held and fused modes): the object seen at a few orientations before the run.
+    rect = initial_rectifier_state(dt_)
+    if settings.calibration_views > 0 and mode != RectifierMode.PER_FRAME:
+        poses = calibration_poses(settings.calibration_views, dt_)
+        keys = jax.random.split(k_calib, settings.calibration_views)
+
+        def calib_frame(pose, key):
+            px, _ = see(pose, key)
+            hom = estimate_homography(tq, normalise_points(nrm, px))
+            fr = rectify_frame(hom.H, tq)
+            return fr._replace(level=jnp.where(hom.status == 0, fr.level, RectifierLevel.NONE).astype(jnp.int32))
+
+        frames = jax.vmap(calib_frame)(poses, keys)
+        T_c, _, ok_c = fuse_rectifiers(frames, tq)
+        rect_c = initial_rectifier_state(dt_, T_c, weight=float(settings.calibration_views))
+        rect = jax.tree.map(lambda a, b: jnp.where(ok_c, a, b), rect_c, rect)
+
+    # The first image: the state for delta = 0, then the direction choice (22).
+    start = p.start
+    k0, k_run = jax.random.split(k_run)
+    px0, vis0 = see(start, k0)
+    out0 = observe(target_px, px0, rect, mode, 0.0, frame_gate=settings.frame_gate, hold_gate=settings.hold_gate)
+    rect = out0.rectifier
+    s0 = out0.state
+    poly_bar = target_polygon(tq, rect.T)  # the controller's model of the object (units of L)
+    if kind != "corners":
+        poly_bar = poly_bar[0::2]
+    cw = dict(width_fraction=settings.offset_fraction)
+    constraints = (lambda d: cone_margin(poly_bar, d, p.mu_c, **cw),) if settings.friction_cones else ()
+    if settings.choose_direction:
+        choice = choose_direction(g, s0.rho_bar, s0.alpha_bar, s0.phi_bar, constraints)
+        delta, dir_ok = choice.delta, choice.feasible
+    else:
+        delta = jnp.zeros((), dt_)
+        dir_ok = jnp.all(jnp.stack([c(delta) for c in constraints])) >= 0 if constraints else jnp.array(True)
+    pp_bar = pushing_points(poly_bar, delta, p.mu_c, **cw)
+    # The simulator puts the robots on the true object's boundary at the same pushing points.
+    poly_true = box_features(p.box, "corners")
+    pp_true = pushing_points(poly_true, delta, p.mu_c, **cw)
+    feasible0 = dir_ok & pp_bar.feasible & pp_true.feasible
+    faces = faces_of(poly_true, pp_true.edges, delta)
+    r_bar_x = pp_bar.r[:, 0]
+    r_bar_norm = jnp.sqrt(jnp.sum(pp_bar.r**2, axis=1))
+    plant0 = IdealState(pose=start, heading=jnp.full((2,), start[2] + delta), r=pp_true.r)
+    r0 = pp_true.r
+    rho0 = jnp.sqrt(jnp.sum(start[:2] ** 2))
+
+    def true_state(pose):
+        rho = jnp.sqrt(jnp.sum(pose[:2] ** 2))
+        beta = jnp.arctan2(pose[0], -pose[1])
+        return jnp.stack([rho, wrap(pose[2] + delta - beta), wrap(pose[2])])
+
+    def frame(carry, key):
+        (plant, rect, alive, failure, t_fail, conv, t_conv, acc, n_degen, i) = carry
+        t = i.astype(dt_) * settings.camera_dt
+        ko, km = jax.random.split(key)
+        px, vis = see(plant.pose, ko)
+        robots = robot_poses(plant, delta, settings.robot_radius)
+        rear, front = robot_markers_world(robots, settings.marker_height, settings.marker_spacing)
+        mpx, mvis = project(cam, jnp.concatenate([rear, front]))
+        mpx = add_pixel_noise(km, mpx, p.noise_px)
+        out = observe(target_px, px, rect, mode, delta, frame_gate=settings.frame_gate, hold_gate=settings.hold_gate)
+        st = out.state
+        mq = normalise_points(nrm, jnp.where(jnp.isfinite(mpx), mpx, 0.0))
+        heading_bar = heading_from_markers(tq, out.rectifier.T, mq[:2], mq[2:])
+        theta_bar = st.phi_bar + delta
+        a_L, a_R = wrap(heading_bar[0] - theta_bar), wrap(heading_bar[1] - theta_bar)
+        v, w = object_command(g, st.rho_bar, st.alpha_bar, st.phi_bar)
+        vL, vR = robot_speeds(v, w, r_bar_x[0], r_bar_x[1])
+        wL, wR = robot_turn_rates(g, a_L, a_R, w, settings.feedforward)
+        speed = jnp.clip(jnp.stack([vL, vR]), -p.max_speed, p.max_speed)
+        turn = jnp.clip(jnp.stack([wL, wR]), -p.max_turn, p.max_turn)
+
+        degenerate = out.status == VisionStatus.DEGENERATE
+        n_degen = jnp.where(degenerate, n_degen + 1, 0)
+        viol21 = (jnp.abs(st.alpha_bar) > jnp.pi / 2) | (jnp.abs(st.psi_bar) > jnp.pi / 2)
+        viol23 = angular_speed_margin(v, w, r_bar_norm[0], r_bar_norm[1]) < 0
+        finite = jnp.all(jnp.isfinite(jnp.stack([st.rho_bar, st.alpha_bar, st.phi_bar, v, w]))) & jnp.all(jnp.isfinite(plant.pose))
+        events = jnp.stack([
+            ~finite,
+            jnp.array(False),
+            ~(jnp.all(vis) & jnp.all(mvis)),
+            n_degen > settings.degenerate_grace,
+            (v < 0) & ~degenerate,
+            (jnp.min(speed) < 0) & ~degenerate,
+            viol23 & ~degenerate & jnp.array(settings.strict_angular_speed),
+        ])
+        codes = jnp.array([Failure.NUMERICAL, Failure.NO_FEASIBLE_PUSHING_POINTS, Failure.OUT_OF_VIEW, Failure.VISION_DEGENERATE,
+                           Failure.FORWARD_MOTION, Failure.CONTACT_LOST, Failure.ANGULAR_SPEED], jnp.int32)
+        any_event = jnp.any(events)
+        first = codes[jnp.argmax(events)]
+        fail_now = alive & any_event
+        failure = jnp.where(fail_now, first, failure)
+        t_fail = jnp.where(fail_now, t, t_fail)
+        act = alive & ~any_event
+        # While the vision is degenerate (within the grace time) the robots stop.
+        speed = jnp.where(act & ~degenerate, speed, 0.0)
+        turn = jnp.where(act & ~degenerate, turn, 0.0)
+
+        def sub(c, _):
+            pl, onf = c
+            nxt, info = ideal_step(pl, delta, speed, turn, faces, settings.dt)
+            return (nxt, onf & info.on_face), None
+
+        (plant_n, on_face), _ = jax.lax.scan(sub, (plant, jnp.ones((2,), bool)), None, length=settings.substeps)
+        lost = act & ~jnp.all(on_face)
+        failure = jnp.where(lost, jnp.int32(Failure.CONTACT_LOST), failure)
+        t_fail = jnp.where(lost, t + settings.camera_dt, t_fail)
+        plant_n = jax.tree.map(lambda a, b: jnp.where(act, a, b), plant_n, plant)
+        ts = true_state(plant_n.pose)
+        now_conv = act & ~lost & (ts[0] < settings.rho_frac * rho0) & (jnp.abs(ts[2]) < settings.phi_tol)
+        t_conv = jnp.where(now_conv & ~conv, t + settings.camera_dt, t_conv)
+        conv = conv | now_conv
+        alive = act & ~lost & ~now_conv
+        acc = dict(
+            min_speed=jnp.where(act & ~degenerate, jnp.minimum(acc["min_speed"], jnp.min(speed)), acc["min_speed"]),
+            max_alpha=jnp.where(act, jnp.maximum(acc["max_alpha"], jnp.abs(st.alpha_bar)), acc["max_alpha"]),
+            max_drift=jnp.maximum(acc["max_drift"], jnp.max(jnp.sqrt(jnp.sum((plant_n.r - r0) ** 2, axis=1)))),
+            n21=acc["n21"] + (act & viol21),
+            n23=acc["n23"] + (act & viol23),
+            naff=acc["naff"] + (act & (out.status == VisionStatus.AFFINE_ONLY)),
+        )
+        rec = dict(
+            t=t, object_pose=plant.pose, robot_pose=robots, est_state=jnp.stack([st.rho_bar, st.alpha_bar, st.phi_bar]),
+            true_state=true_state(plant.pose), cmd=jnp.stack([v, w]), robot_cmd=jnp.stack([speed, turn], axis=1),
+            contact=jnp.stack([on_face[0], on_face[1]]) & act, valid=act, features_px=px,
+            marker_px=jnp.stack([mpx[:2], mpx[2:]], axis=1),
+        )
+        carry = (plant_n, out.rectifier, alive, failure, t_fail, conv, t_conv, acc, n_degen, i + 1)
+        return carry, rec
+
+    nan = jnp.array(jnp.nan, dt_)
+    acc0 = dict(min_speed=jnp.array(jnp.inf, dt_), max_alpha=jnp.zeros((), dt_), max_drift=jnp.zeros((), dt_),
+                n21=jnp.int32(0), n23=jnp.int32(0), naff=jnp.int32(0))
+    fail0 = jnp.where(feasible0, Failure.NONE, Failure.NO_FEASIBLE_PUSHING_POINTS).astype(jnp.int32)
+    fail0 = jnp.where(jnp.all(target_vis) & jnp.all(vis0), fail0, jnp.int32(Failure.OUT_OF_VIEW))
+    carry0 = (plant0, rect, fail0 == Failure.NONE, fail0, jnp.where(fail0 == Failure.NONE, nan, 0.0), jnp.array(False), nan,
+              acc0, jnp.int32(0), jnp.int32(0))
+    keys = jax.random.split(k_run, settings.n_frames)
+    R = settings.record_every
+    if R > 0:
+        n_rec = settings.n_frames // R
+        keys = keys[: n_rec * R].reshape(n_rec, R, *keys.shape[1:])
+
+        def block(c, ks):
+            c, recs = jax.lax.scan(frame, c, ks)
+            return c, jax.tree.map(lambda x: x[0], recs)
+
+        carry, traj = jax.lax.scan(block, carry0, keys)
+    else:
+        carry, _ = jax.lax.scan(lambda c, k: (frame(c, k)[0], None), carry0, keys)
+        traj = None
+    (plant, rect, alive, failure, t_fail, conv, t_conv, acc, _, _) = carry
+    failure = jnp.where((failure == Failure.NONE) & ~conv, jnp.int32(Failure.NOT_CONVERGED), failure)
+    ts = true_state(plant.pose)
+    summary = Summary(
+        converged=conv & (failure == Failure.NONE),
+        t_converge=t_conv,
+        final_pos_err=ts[0],
+        final_ori_err=jnp.abs(ts[2]),
+        min_push_speed=acc["min_speed"],
+        max_abs_alpha=acc["max_alpha"],
+        max_drift=acc["max_drift"],
+        n_viol_21=acc["n21"],
+        n_viol_23=acc["n23"],
+        n_affine=acc["naff"],
+        failure=failure,
+        t_failure=t_fail,
+        delta=delta,
+        rho0=rho0,
+    )
+    if traj is not None:
+        traj["target_px"] = target_px
+    return summary, traj
+
+
+@functools.lru_cache(maxsize=None)
+def batched_rollout(settings: LoopSettings):
+    """The jitted rollout over a batch of RolloutParams (leading axis on every leaf)."""
+    return jax.jit(jax.vmap(functools.partial(rollout, settings=settings)))
