@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 setup: $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/pushvs demo
+	$(VENV)/bin/pushvs reproduce-paper --out out/paper
 
 test: $(STAMP)
 	$(PY) -m pytest -n auto -q

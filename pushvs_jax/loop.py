@@ -60,7 +60,9 @@ class LoopSettings:
     rho_frac: float = 0.01  # converged: rho < rho_frac * rho_0 ...
     phi_tol: float = 0.5 * 3.141592653589793 / 180  # ... and |phi| < phi_tol (rad)
     degenerate_grace: int = 20  # camera frames of "vision degenerate" tolerated
+    pull_grace: int = 5  # camera frames a robot may be asked to pull (it stops instead) before contact counts as lost
     offset_fraction: float = 0.5  # pushing points' lateral offset, fraction of the available half-width
+    cone_safety_deg: float = 2.0  # the direction choice keeps this far inside the friction cones
     robot_radius: float = 0.15
     marker_height: float = 0.3
     marker_spacing: float = 0.2
@@ -90,12 +92,13 @@ class Summary(NamedTuple):
     t_converge: jax.Array  # s (NaN if never)
     final_pos_err: jax.Array  # m
     final_ori_err: jax.Array  # rad
-    min_push_speed: jax.Array  # m/s, min over both robots and time
+    min_push_speed: jax.Array  # m/s, min over both robots and time of the commanded speed (27)
     max_abs_alpha: jax.Array  # rad, the controller's |alpha_bar|
     max_drift: jax.Array  # m, largest contact slide along its face
     n_viol_21: jax.Array  # camera frames violating (21)
     n_viol_23: jax.Array  # camera frames violating (23)
     n_affine: jax.Array  # camera frames on an affine-only rectifier
+    n_pull: jax.Array  # camera frames in which a robot was asked to pull (and stopped)
     failure: jax.Array  # Failure code
     t_failure: jax.Array  # s (NaN if none)
     delta: jax.Array  # chosen motion direction (rad)
@@ -106,7 +109,7 @@ def _dtype(settings):
     return jnp.float32 if settings.dtype == "float32" else jnp.float64
 
 
-CALIB_RADIUS = 1.0  # m: calibration views are taken around the target position
+CALIB_RADIUS = 2.0  # m: calibration views are taken around the target position
 
 
 def calibration_poses(n, dtype):
@@ -117,8 +120,12 @@ def calibration_poses(n, dtype):
     return jnp.stack([CALIB_RADIUS * jnp.cos(ang), CALIB_RADIUS * jnp.sin(ang), th], axis=1)
 
 
+TRACE_COUNT = [0]  # rollouts traced (compiled) so far: tests check that a batch compiles once
+
+
 def rollout(params: RolloutParams, settings: LoopSettings):
     """One closed-loop rollout on the ideal plant.  Returns (Summary, trajectory dict or None)."""
+    TRACE_COUNT[0] += 1
     dt_ = _dtype(settings)
     p = jax.tree.map(lambda x: jnp.asarray(x, dt_) if jnp.issubdtype(jnp.asarray(x).dtype, jnp.floating) else x, params)
     cam, g = p.camera, p.gains
@@ -142,10 +149,11 @@ def rollout(params: RolloutParams, settings: LoopSettings):
         keys = jax.random.split(k_calib, settings.calibration_views)
 
         def calib_frame(pose, key):
-            px, _ = see(pose, key)
-            hom = estimate_homography(tq, normalise_points(nrm, px))
+            px, vis = see(pose, key)
+            hom = estimate_homography(tq, normalise_points(nrm, jnp.where(jnp.isfinite(px), px, 0.0)))
             fr = rectify_frame(hom.H, tq)
-            return fr._replace(level=jnp.where(hom.status == 0, fr.level, RectifierLevel.NONE).astype(jnp.int32))
+            usable = (hom.status == 0) & jnp.all(vis)
+            return fr._replace(level=jnp.where(usable, fr.level, RectifierLevel.NONE).astype(jnp.int32))
 
         frames = jax.vmap(calib_frame)(poses, keys)
         T_c, _, ok_c = fuse_rectifiers(frames, tq)
@@ -163,7 +171,11 @@ def rollout(params: RolloutParams, settings: LoopSettings):
     if kind != "corners":
         poly_bar = poly_bar[0::2]
     cw = dict(width_fraction=settings.offset_fraction)
-    constraints = (lambda d: cone_margin(poly_bar, d, p.mu_c, **cw),) if settings.friction_cones else ()
+    # The controller's polygon is an estimate: keep a safety angle inside the cones.
+    # A cone narrower than the safety angle admits no direction at all.
+    half_angle = jnp.arctan(p.mu_c) - jnp.deg2rad(settings.cone_safety_deg)
+    mu_safe = jnp.tan(jnp.maximum(half_angle, 0.0))
+    constraints = ((lambda d: jnp.where(half_angle > 0, cone_margin(poly_bar, d, mu_safe, **cw), -1.0)),) if settings.friction_cones else ()
     if settings.choose_direction:
         choice = choose_direction(g, s0.rho_bar, s0.alpha_bar, s0.phi_bar, constraints)
         delta, dir_ok = choice.delta, choice.feasible
@@ -188,7 +200,7 @@ def rollout(params: RolloutParams, settings: LoopSettings):
         return jnp.stack([rho, wrap(pose[2] + delta - beta), wrap(pose[2])])
 
     def frame(carry, key):
-        (plant, rect, alive, failure, t_fail, conv, t_conv, acc, n_degen, i) = carry
+        (plant, rect, alive, failure, t_fail, conv, t_conv, acc, n_degen, n_pull, i) = carry
         t = i.astype(dt_) * settings.camera_dt
         ko, km = jax.random.split(key)
         px, vis = see(plant.pose, ko)
@@ -210,6 +222,10 @@ def rollout(params: RolloutParams, settings: LoopSettings):
 
         degenerate = out.status == VisionStatus.DEGENERATE
         n_degen = jnp.where(degenerate, n_degen + 1, 0)
+        # A robot asked to pull stops at the face instead (it cannot pull); if that
+        # lasts longer than the grace time, it has lost contact.
+        pulling = (jnp.min(speed) < 0) & ~degenerate
+        n_pull = jnp.where(pulling, n_pull + 1, 0)
         viol21 = (jnp.abs(st.alpha_bar) > jnp.pi / 2) | (jnp.abs(st.psi_bar) > jnp.pi / 2)
         viol23 = angular_speed_margin(v, w, r_bar_norm[0], r_bar_norm[1]) < 0
         finite = jnp.all(jnp.isfinite(jnp.stack([st.rho_bar, st.alpha_bar, st.phi_bar, v, w]))) & jnp.all(jnp.isfinite(plant.pose))
@@ -219,7 +235,7 @@ def rollout(params: RolloutParams, settings: LoopSettings):
             ~(jnp.all(vis) & jnp.all(mvis)),
             n_degen > settings.degenerate_grace,
             (v < 0) & ~degenerate,
-            (jnp.min(speed) < 0) & ~degenerate,
+            n_pull > settings.pull_grace,
             viol23 & ~degenerate & jnp.array(settings.strict_angular_speed),
         ])
         codes = jnp.array([Failure.NUMERICAL, Failure.NO_FEASIBLE_PUSHING_POINTS, Failure.OUT_OF_VIEW, Failure.VISION_DEGENERATE,
@@ -231,7 +247,8 @@ def rollout(params: RolloutParams, settings: LoopSettings):
         t_fail = jnp.where(fail_now, t, t_fail)
         act = alive & ~any_event
         # While the vision is degenerate (within the grace time) the robots stop.
-        speed = jnp.where(act & ~degenerate, speed, 0.0)
+        min_speed_cmd = jnp.min(speed)
+        speed = jnp.where(act & ~degenerate, jnp.maximum(speed, 0.0), 0.0)
         turn = jnp.where(act & ~degenerate, turn, 0.0)
 
         def sub(c, _):
@@ -250,12 +267,13 @@ def rollout(params: RolloutParams, settings: LoopSettings):
         conv = conv | now_conv
         alive = act & ~lost & ~now_conv
         acc = dict(
-            min_speed=jnp.where(act & ~degenerate, jnp.minimum(acc["min_speed"], jnp.min(speed)), acc["min_speed"]),
+            min_speed=jnp.where(act & ~degenerate, jnp.minimum(acc["min_speed"], min_speed_cmd), acc["min_speed"]),
             max_alpha=jnp.where(act, jnp.maximum(acc["max_alpha"], jnp.abs(st.alpha_bar)), acc["max_alpha"]),
             max_drift=jnp.maximum(acc["max_drift"], jnp.max(jnp.sqrt(jnp.sum((plant_n.r - r0) ** 2, axis=1)))),
             n21=acc["n21"] + (act & viol21),
             n23=acc["n23"] + (act & viol23),
             naff=acc["naff"] + (act & (out.status == VisionStatus.AFFINE_ONLY)),
+            npull=acc["npull"] + (act & pulling),
         )
         rec = dict(
             t=t, object_pose=plant.pose, robot_pose=robots, est_state=jnp.stack([st.rho_bar, st.alpha_bar, st.phi_bar]),
@@ -263,16 +281,17 @@ def rollout(params: RolloutParams, settings: LoopSettings):
             contact=jnp.stack([on_face[0], on_face[1]]) & act, valid=act, features_px=px,
             marker_px=jnp.stack([mpx[:2], mpx[2:]], axis=1),
         )
-        carry = (plant_n, out.rectifier, alive, failure, t_fail, conv, t_conv, acc, n_degen, i + 1)
+        carry = (plant_n, out.rectifier, alive, failure, t_fail, conv, t_conv, acc, n_degen, n_pull, i + 1)
         return carry, rec
 
     nan = jnp.array(jnp.nan, dt_)
     acc0 = dict(min_speed=jnp.array(jnp.inf, dt_), max_alpha=jnp.zeros((), dt_), max_drift=jnp.zeros((), dt_),
-                n21=jnp.int32(0), n23=jnp.int32(0), naff=jnp.int32(0))
+                n21=jnp.int32(0), n23=jnp.int32(0), naff=jnp.int32(0), npull=jnp.int32(0))
     fail0 = jnp.where(feasible0, Failure.NONE, Failure.NO_FEASIBLE_PUSHING_POINTS).astype(jnp.int32)
     fail0 = jnp.where(jnp.all(target_vis) & jnp.all(vis0), fail0, jnp.int32(Failure.OUT_OF_VIEW))
+    fail0 = jnp.where(jnp.all(jnp.isfinite(start)), fail0, jnp.int32(Failure.NUMERICAL))
     carry0 = (plant0, rect, fail0 == Failure.NONE, fail0, jnp.where(fail0 == Failure.NONE, nan, 0.0), jnp.array(False), nan,
-              acc0, jnp.int32(0), jnp.int32(0))
+              acc0, jnp.int32(0), jnp.int32(0), jnp.int32(0))
     keys = jax.random.split(k_run, settings.n_frames)
     R = settings.record_every
     if R > 0:
@@ -287,7 +306,7 @@ def rollout(params: RolloutParams, settings: LoopSettings):
     else:
         carry, _ = jax.lax.scan(lambda c, k: (frame(c, k)[0], None), carry0, keys)
         traj = None
-    (plant, rect, alive, failure, t_fail, conv, t_conv, acc, _, _) = carry
+    (plant, rect, alive, failure, t_fail, conv, t_conv, acc, _, _, _) = carry
     failure = jnp.where((failure == Failure.NONE) & ~conv, jnp.int32(Failure.NOT_CONVERGED), failure)
     ts = true_state(plant.pose)
     summary = Summary(
@@ -301,6 +320,7 @@ def rollout(params: RolloutParams, settings: LoopSettings):
         n_viol_21=acc["n21"],
         n_viol_23=acc["n23"],
         n_affine=acc["naff"],
+        n_pull=acc["npull"],
         failure=failure,
         t_failure=t_fail,
         delta=delta,

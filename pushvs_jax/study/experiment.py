@@ -1,0 +1,251 @@
+"""From a validated Config to compiled rollouts, and the paper's reproduction.
+
+``settings_from_config`` gives the static LoopSettings, ``params_from_config``
+the per-case RolloutParams (stacked along a leading axis), ``run_cases`` runs
+them through one compiled function, and ``reproduce_paper`` writes the
+figures, ``summary.json`` and ``trajectories.npz``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+import warnings
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .. import __version__
+from ..control import Gains, condition_margins, pushing_points
+from ..failures import FAILURE_NAMES, Failure
+from ..loop import LoopSettings, RolloutParams, batched_rollout
+from ..sim.camera import look_at
+from ..vision import RectifierMode
+from .config import Config, config_to_dict
+
+
+class BackendUnavailable(RuntimeError):
+    pass
+
+
+def settings_from_config(cfg: Config, record: bool = True) -> LoopSettings:
+    run = cfg.run
+    substeps = int(round(run.plant_hz / run.camera_hz))
+    n_frames = int(round(run.horizon_s * run.camera_hz))
+    record_every = int(round(run.camera_hz / run.record_hz)) if record else 0
+    camera_dt = 1.0 / run.camera_hz
+    return LoopSettings(
+        n_frames=n_frames,
+        substeps=substeps,
+        dt=1.0 / run.plant_hz,
+        record_every=record_every,
+        mode=RectifierMode.parse(cfg.rectifier.mode),
+        calibration_views=cfg.rectifier.calibration_views,
+        feature_kind=cfg.object.features,
+        choose_direction=cfg.control.choose_direction,
+        friction_cones=cfg.control.friction_cones,
+        strict_angular_speed=cfg.control.strict_angular_speed,
+        feedforward=cfg.gains.feedforward,
+        frame_gate=cfg.rectifier.frame_gate,
+        hold_gate=cfg.rectifier.hold_gate,
+        rho_frac=cfg.convergence.rho_frac,
+        phi_tol=math.radians(cfg.convergence.phi_deg),
+        degenerate_grace=int(round(cfg.convergence.degenerate_grace_s / camera_dt)),
+        pull_grace=int(round(cfg.convergence.contact_loss_s / camera_dt)),
+        offset_fraction=cfg.robots.offset_fraction,
+        robot_radius=cfg.robots.radius,
+        marker_height=cfg.robots.marker_height,
+        marker_spacing=cfg.robots.marker_spacing,
+        dtype=run.dtype,
+    )
+
+
+def camera_from_config(cfg: Config, dtype=jnp.float32):
+    c = cfg.camera
+    a = lambda x: jnp.asarray(x, dtype)
+    return look_at(a(c.eye), a(c.target), a(c.up), focal_px=a(c.focal_px), width=c.width, height=c.height,
+                   cx=None if c.cx is None else a(c.cx), cy=None if c.cy is None else a(c.cy),
+                   skew=a(c.skew), k1=a(c.k1), k2=a(c.k2))
+
+
+def gains_from_config(cfg: Config, dtype=jnp.float32) -> Gains:
+    g = cfg.gains
+    return Gains(*(jnp.asarray(x, dtype) for x in (g.k_rho, g.k_alpha, g.k_phi, g.k_omega)))
+
+
+def params_from_config(cfg: Config) -> RolloutParams:
+    """RolloutParams for every case, stacked along axis 0; one noise key per case from run.seed."""
+    dtype = jnp.float32 if cfg.run.dtype == "float32" else jnp.float64
+    n = len(cfg.cases)
+    starts = np.array([[c.start[0], c.start[1], math.radians(c.start[2])] for c in cfg.cases])
+    stack = lambda x: jnp.broadcast_to(jnp.asarray(x, dtype), (n,) + jnp.shape(x))
+    return RolloutParams(
+        start=jnp.asarray(starts, dtype),
+        camera=jax.tree.map(stack, camera_from_config(cfg, dtype)),
+        gains=jax.tree.map(stack, gains_from_config(cfg, dtype)),
+        key=jax.random.split(jax.random.PRNGKey(cfg.run.seed), n),
+        noise_px=stack(cfg.camera.noise_px),
+        mu_c=stack(cfg.object.mu_c),
+        box=stack(jnp.asarray(cfg.object.size)),
+        max_speed=stack(cfg.robots.max_speed),
+        max_turn=stack(cfg.robots.max_turn_rate),
+    )
+
+
+def gain_margins(cfg: Config) -> dict:
+    """Margins of (19), (20), (25), (26) as printed and corrected, for the configured gains.
+
+    The ideal and MJX plants move the object by the robots' speeds at the true
+    contacts, so the unknown k only rescales time ("contacts" plant of
+    docs/conditions.md).  rho_bar0 / r_bar is the worst case over the cases:
+    the largest start distance is not the binding one, the smallest is.
+    """
+    g = Gains(cfg.gains.k_rho, cfg.gains.k_alpha, cfg.gains.k_phi, cfg.gains.k_omega)
+    L = math.sqrt(cfg.object.size[0] * cfg.object.size[1])
+    a, b = cfg.object.size[0] / 2, cfg.object.size[1] / 2
+    poly = jnp.array([[-a, -b], [a, -b], [a, b], [-a, b]])
+    pp = pushing_points(poly, 0.0, cfg.object.mu_c, width_fraction=cfg.robots.offset_fraction)
+    r = float(jnp.sqrt(jnp.sum(pp.r[0] ** 2)))
+    rho0 = min(math.hypot(c.start[0], c.start[1]) for c in cfg.cases)
+    m = condition_margins(g, cfg.control.k_min, cfg.control.k_max, rho0 / L, r / L, cfg.control.eps_alpha, plant="contacts")
+    out = {name: float(val) for name, val in zip(m._fields, m)}
+    out["_inputs"] = {"k_min": cfg.control.k_min, "k_max": cfg.control.k_max, "rho_bar0": rho0 / L, "r_bar": r / L,
+                      "eps_alpha": cfg.control.eps_alpha, "plant": "contacts"}
+    return out
+
+
+def warn_margins(margins: dict) -> list[str]:
+    bad = [k for k, v in margins.items() if not k.startswith("_") and v <= 0]
+    for k in bad:
+        warnings.warn(f"the configured gains violate condition {k} (margin {margins[k]:.4g})", stacklevel=2)
+    return bad
+
+
+def run_cases(cfg: Config, record: bool = True):
+    """Run every case of the config through one compiled rollout; returns numpy (summary, traj, timing)."""
+    if cfg.run.backend != "ideal":
+        raise BackendUnavailable(f"run.backend = {cfg.run.backend!r}: only the 'ideal' plant is available in this version")
+    settings = settings_from_config(cfg, record=record)
+    params = params_from_config(cfg)
+    fn = batched_rollout(settings)
+    t0 = time.perf_counter()
+    compiled = fn.lower(params).compile()
+    t1 = time.perf_counter()
+    summary, traj = compiled(params)
+    jax.block_until_ready(summary)
+    t2 = time.perf_counter()
+    summary = {k: np.asarray(v) for k, v in summary._asdict().items()}
+    traj = None if traj is None else {k: np.asarray(v) for k, v in traj.items()}
+    return summary, traj, {"compile_s": t1 - t0, "run_s": t2 - t1}
+
+
+def _num(x):
+    x = float(x)
+    return None if not math.isfinite(x) else x
+
+
+def case_table(cfg: Config, summary: dict) -> list[dict]:
+    rows = []
+    for i, c in enumerate(cfg.cases):
+        rows.append({
+            "name": c.name,
+            "start": list(c.start),
+            "converged": bool(summary["converged"][i]),
+            "time_to_converge_s": _num(summary["t_converge"][i]),
+            "final_position_error_m": _num(summary["final_pos_err"][i]),
+            "final_orientation_error_deg": _num(math.degrees(summary["final_ori_err"][i])),
+            "failure": FAILURE_NAMES[int(summary["failure"][i])],
+            "failure_time_s": _num(summary["t_failure"][i]),
+            "min_pushing_speed_m_s": _num(summary["min_push_speed"][i]),
+            "max_abs_alpha_bar_deg": _num(math.degrees(summary["max_abs_alpha"][i])),
+            "max_contact_drift_m": _num(summary["max_drift"][i]),
+            "direction_delta_deg": _num(math.degrees(summary["delta"][i])),
+            "violations_21": int(summary["n_viol_21"][i]),
+            "violations_23": int(summary["n_viol_23"][i]),
+            "frames_pulling": int(summary["n_pull"][i]),
+            "frames_affine_only": int(summary["n_affine"][i]),
+        })
+    return rows
+
+
+def format_table(rows: list[dict]) -> str:
+    hdr = f"{'case':<8} {'start [x, y, theta]':<22} {'outcome':<28} {'t_conv (s)':>10} {'pos err (m)':>11} {'ori err (deg)':>13} {'min v_i (m/s)':>13} {'delta (deg)':>11}"
+    lines = [hdr, "-" * len(hdr)]
+    for r in rows:
+        s = r["start"]
+        outcome = "converged" if r["converged"] else f"{r['failure']} at {r['failure_time_s']:.1f} s" if r["failure_time_s"] is not None else r["failure"]
+        f = lambda v, fmt: "-" if v is None else format(v, fmt)
+        lines.append(f"{r['name']:<8} {f'[{s[0]:g}, {s[1]:g}, {s[2]:g}]':<22} {outcome:<28} {f(r['time_to_converge_s'], '10.1f'):>10} "
+                     f"{f(r['final_position_error_m'], '11.3f'):>11} {f(r['final_orientation_error_deg'], '13.3f'):>13} "
+                     f"{f(r['min_pushing_speed_m_s'], '13.4f'):>13} {f(r['direction_delta_deg'], '11.1f'):>11}")
+    return "\n".join(lines)
+
+
+def _atomic_write(path: Path, write) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    write(tmp)
+    os.replace(tmp, path)
+
+
+def reproduce_paper(cfg: Config, out_dir: str | os.PathLike, *, plot: bool = True, log=print) -> dict:
+    """Run the config's cases (by default the paper's three pushes); write figures, summary.json, trajectories.npz."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    margins = gain_margins(cfg)
+    bad = warn_margins(margins)
+    log(f"pushvs reproduce-paper: {len(cfg.cases)} cases, backend {cfg.run.backend}, rectifier {cfg.rectifier.mode}, "
+        f"horizon {cfg.run.horizon_s:g} s, camera {cfg.run.camera_hz:g} Hz, plant {cfg.run.plant_hz:g} Hz")
+    summary, traj, timing = run_cases(cfg, record=True)
+    rows = case_table(cfg, summary)
+    log(format_table(rows))
+    log(f"compile {timing['compile_s']:.1f} s, run {timing['run_s']:.1f} s")
+    if bad:
+        log("warning: the gains violate " + ", ".join(bad))
+
+    T = traj["t"].shape[1]
+    arrays = dict(
+        t=traj["t"][0],
+        object_pose=traj["object_pose"],
+        robot_pose=traj["robot_pose"],
+        est_state=traj["est_state"],
+        true_state=traj["true_state"],
+        cmd=traj["cmd"],
+        robot_cmd=traj["robot_cmd"],
+        contact=traj["contact"],
+        failure=summary["failure"].astype(np.int32),
+        valid=traj["valid"],
+        features_px=traj["features_px"],
+        marker_px=traj["marker_px"],
+        target_px=traj["target_px"][0],
+    )
+    def write_npz(p):
+        with open(p, "wb") as f:
+            np.savez_compressed(f, **arrays)
+
+    _atomic_write(out / "trajectories.npz", write_npz)
+    doc = {
+        "cases": rows,
+        "gains": {k: getattr(cfg.gains, k) for k in ("k_rho", "k_alpha", "k_phi", "k_omega", "feedforward")},
+        "margins": margins,
+        "version": __version__,
+        "backend": cfg.run.backend,
+        "failure_names": FAILURE_NAMES,
+        "samples": T,
+        "timing": timing,
+        "device": str(jax.devices()[0]),
+        "jax_version": jax.__version__,
+        "config": config_to_dict(cfg),
+    }
+    _atomic_write(out / "summary.json", lambda p: Path(p).write_text(json.dumps(doc, indent=2)))
+    if plot:
+        from ..plots import plot_all
+
+        meta = {"box_size": list(cfg.object.size), "case_names": [c.name for c in cfg.cases], "failure_names": FAILURE_NAMES,
+                "image_size": (cfg.camera.width, cfg.camera.height)}
+        plot_all(arrays, meta, out)
+    log(f"wrote {out}/: fig6_paths, fig7_speeds, fig8_states, camera_view (.png, .pdf), summary.json, trajectories.npz")
+    return doc
