@@ -181,7 +181,7 @@ def rollout(params: RolloutParams, settings: LoopSettings):
         delta, dir_ok = choice.delta, choice.feasible
     else:
         delta = jnp.zeros((), dt_)
-        dir_ok = jnp.all(jnp.stack([c(delta) for c in constraints])) >= 0 if constraints else jnp.array(True)
+        dir_ok = jnp.min(jnp.stack([c(delta) for c in constraints])) >= 0 if constraints else jnp.array(True)
     pp_bar = pushing_points(poly_bar, delta, p.mu_c, **cw)
     # The simulator puts the robots on the true object's boundary at the same pushing points.
     poly_true = box_features(p.box, "corners")

@@ -1,0 +1,163 @@
+"""The closed loop on the ideal plant: the paper's pushes, est vs true state, camera independence,
+failure codes, and one compilation per batch."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from pushvs_jax import loop
+from pushvs_jax.control import Gains, lyapunov
+from pushvs_jax.failures import Failure
+from pushvs_jax.loop import batched_rollout
+from pushvs_jax.study.config import load_config
+from pushvs_jax.study.experiment import camera_from_config, params_from_config, run_cases, settings_from_config
+
+L = math.sqrt(0.8)
+
+
+@pytest.fixture(scope="module")
+def paper():
+    cfg = load_config(overrides=["run.horizon_s=60", "rectifier.mode=fused"])
+    summary, traj, _ = run_cases(cfg)
+    return cfg, summary, traj
+
+
+def test_paper_pushes_converge_noise_free(paper):
+    cfg, s, traj = paper
+    assert np.all(s["converged"]), [Failure(int(f)).name for f in s["failure"]]
+    assert np.all(s["failure"] == Failure.NONE)
+    assert np.all(s["t_converge"] < 60)
+    # Contact kept and no pulling: every valid sample has both contacts, every commanded speed >= 0.
+    v = traj["valid"]
+    assert np.all(traj["contact"][v])
+    assert np.all(traj["robot_cmd"][..., 0][v] >= 0)
+    assert np.all(s["min_push_speed"] >= 0) and np.all(s["n_pull"] == 0)
+    # The direction choice (22) under the friction cones (mu_c = 0.6, 2 deg safety): about +29, +10, -29 deg.
+    np.testing.assert_allclose(np.rad2deg(s["delta"]), [28.9, 10.4, -28.7], atol=0.5)
+
+
+def test_estimated_state_matches_ground_truth(paper):
+    """float32, noise-free: where rho > 2 % of rho_0, alpha_bar and phi_bar within 2e-3 rad, rho_bar / rho constant to 1e-3."""
+    cfg, s, traj = paper
+    for c in range(len(cfg.cases)):
+        v = traj["valid"][c]
+        est, tru = traj["est_state"][c][v], traj["true_state"][c][v]
+        far = tru[:, 0] > 0.02 * s["rho0"][c]
+        d_alpha = np.angle(np.exp(1j * (est[far, 1] - tru[far, 1])))
+        d_phi = np.angle(np.exp(1j * (est[far, 2] - tru[far, 2])))
+        assert np.max(np.abs(d_alpha)) < 2e-3, c
+        assert np.max(np.abs(d_phi)) < 2e-3, c
+        ratio = est[far, 0] / tru[far, 0]
+        assert np.ptp(ratio) / np.mean(ratio) < 1e-3, c
+        assert abs(np.mean(ratio) * L - 1) < 1e-2  # rho_bar = rho / L, L = sqrt(area) of the top face
+
+
+def test_lyapunov_non_increasing_along_rollouts(paper):
+    """V of the implemented loop ("contacts" plant: k only rescales time) never increases on the rollouts."""
+    cfg, s, traj = paper
+    g = Gains(cfg.gains.k_rho, cfg.gains.k_alpha, cfg.gains.k_phi, cfg.gains.k_omega)
+    for c in range(len(cfg.cases)):
+        v = traj["valid"][c]
+        x = traj["est_state"][c][v]
+        V = np.asarray(jax.vmap(lambda st: lyapunov(g, 1.0 / L, st, plant="contacts"))(jnp.asarray(x)))
+        # Sampled at 5 Hz with a zero-order hold at 10 Hz: allow float32 rounding only.
+        assert np.all(np.diff(V) <= 1e-4 * V[0]), (c, np.max(np.diff(V)))
+        assert V[-1] < 1e-2 * V[0]
+
+
+def test_moving_the_camera_leaves_the_trajectory_unchanged(paper):
+    cfg, s, traj = paper
+    cfg2 = load_config(overrides=["run.horizon_s=60", "rectifier.mode=fused", "camera.eye=[-7.0,-16.0,8.0]",
+                                  "camera.target=[0.5,-5.0,0.0]", "camera.focal_px=800"])
+    s2, traj2, _ = run_cases(cfg2)
+    assert np.all(s2["converged"])
+    v = traj["valid"] & traj2["valid"]
+    diff = np.abs(traj["object_pose"] - traj2["object_pose"])[v]
+    assert np.max(diff[:, :2]) < 5e-3  # m, float32 through two different rectifications
+    assert np.max(diff[:, 2]) < 1e-3  # rad
+    np.testing.assert_allclose(s2["t_converge"], s["t_converge"], atol=0.2)
+
+
+@pytest.mark.parametrize("mode", ["fused", "held"])
+def test_noisy_pushes_with_a_constant_rectifier(mode):
+    """0.1 px noise, 8 features per image: est_state within a few mrad of the truth.
+
+    In fused mode (calibration views plus the rollout's own well-posed frames)
+    all three pushes converge.  In held mode (the calibration rectifier alone)
+    the first push loses contact: the robots' headings inherit the held
+    rectifier's bias, (28) has no lateral feedback, and near the target the
+    bias in alpha_bar leaves phi off by (k_alpha / k_phi) times it, so a robot
+    must pull (README: findings).
+    """
+    cfg = load_config(overrides=["run.horizon_s=80", f"rectifier.mode={mode}", "camera.noise_px=0.1",
+                                 "object.features=corners+midpoints"])
+    s, traj, _ = run_cases(cfg)
+    outcome = [Failure(int(f)) for f in s["failure"]]
+    if mode == "fused":
+        assert np.all(s["converged"]), outcome
+    else:
+        assert outcome[1:] == [Failure.NONE, Failure.NONE] and outcome[0] == Failure.CONTACT_LOST, outcome
+    for c in range(len(cfg.cases)):
+        v = traj["valid"][c]
+        est, tru = traj["est_state"][c][v], traj["true_state"][c][v]
+        far = tru[:, 0] > 0.2 * s["rho0"][c]
+        err = np.abs(np.angle(np.exp(1j * (est[far, 1:] - tru[far, 1:]))))
+        # The vision tests measured ~1e-3 rad per 0.1 px for a held/fused rectifier; allow 2 deg.
+        assert np.median(err) < 0.02 and np.max(err) < 0.05, (c, np.median(err), np.max(err))
+
+
+def _failure_batch(strict: bool):
+    """One batch, one compilation, a constructed case per failure code."""
+    cases = "cases=[[4,-6,-50],[0,0,0],[0,-6,135],[4,-6,-50],[4,-6,-50],[0,-8,0],[30,-6,0]]"
+    cfg = load_config(overrides=[cases, "run.horizon_s=10", "rectifier.mode=per_frame", "control.choose_direction=false",
+                                 f"control.strict_angular_speed={'true' if strict else 'false'}"], validate=False)
+    p = params_from_config(cfg)
+    start = p.start.at[0].set(jnp.nan)  # case 0: NaN start
+    mu_c = p.mu_c.at[3].set(0.02)  # case 3: cones narrower than the safety angle
+    gains = p.gains._replace(k_alpha=p.gains.k_alpha.at[4].set(6.0))  # case 4: omega far beyond v / r
+    p = p._replace(start=start, mu_c=mu_c, gains=gains)
+    s, _ = batched_rollout(settings_from_config(cfg, record=False))(p)
+    return [Failure(int(f)) for f in s.failure], np.asarray(s.t_failure)
+
+
+def test_failure_codes():
+    got, t = _failure_batch(strict=False)
+    assert got == [
+        Failure.NUMERICAL,  # NaN start
+        Failure.VISION_DEGENERATE,  # starts at the target: H = I, nothing to rectify, per-frame mode
+        Failure.FORWARD_MOTION,  # alpha = 135 deg with delta = 0: v < 0
+        Failure.NO_FEASIBLE_PUSHING_POINTS,  # mu_c = 0.02
+        Failure.CONTACT_LOST,  # k_alpha = 6: a robot must pull
+        Failure.NOT_CONVERGED,  # 10 s horizon
+        Failure.OUT_OF_VIEW,  # starts outside the image
+    ]
+    assert t[0] == 0 and t[3] == 0 and t[6] == 0 and np.isnan(t[5])
+    assert 1.5 < t[1] < 3.0  # after the 2 s grace time
+
+
+def test_angular_speed_failure_when_strict():
+    got, t = _failure_batch(strict=True)
+    assert got[4] == Failure.ANGULAR_SPEED
+    assert got[5] == Failure.NOT_CONVERGED  # the paper's gains keep (23) on this push
+
+
+def test_a_batch_of_1000_compiles_once():
+    cfg = load_config(overrides=["run.horizon_s=1.0"])
+    settings = settings_from_config(cfg, record=False)
+    base = params_from_config(cfg)
+    n = 1000
+    rng = np.random.default_rng(0)
+    starts = np.c_[rng.uniform(-3, 3, n), rng.uniform(-10, -5, n), rng.uniform(-0.8, 0.8, n)]
+    p = jax.tree.map(lambda x: jnp.broadcast_to(x[0], (n,) + x.shape[1:]), base)
+    p = p._replace(start=jnp.asarray(starts, jnp.float32), key=jax.random.split(jax.random.PRNGKey(1), n),
+                   gains=p.gains._replace(k_rho=jnp.asarray(rng.uniform(0.05, 0.15, n), jnp.float32)))
+    fn = batched_rollout(settings)
+    before = loop.TRACE_COUNT[0]
+    s1, _ = fn(p)
+    s2, _ = fn(p._replace(noise_px=jnp.full((n,), 0.3, jnp.float32)))
+    jax.block_until_ready((s1, s2))
+    assert loop.TRACE_COUNT[0] - before == 1
+    assert s1.failure.shape == (n,)
