@@ -7,6 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .sim.camera import add_pixel_noise, look_at, project
+from .sim.scene import object_features_world
 from .vision import (
     RectifierMode,
     estimate_homography,
@@ -17,17 +18,11 @@ from .vision import (
     rectify_frame,
 )
 
-BOX_HALF = (0.5, 0.4)  # the default box, 1.0 x 0.8 m, top face 0.5 m high
+BOX = jnp.array([1.0, 0.8, 0.5])  # the default box (m): width, depth, height
 
 
-def box_top_corners(pose, half=BOX_HALF, z=0.5):
-    """World coordinates of the top-face corners, CCW from the rear-left corner."""
-    a, b = half
-    body = jnp.array([[-a, -b], [a, -b], [a, b], [-a, b]])
-    x, y, th = pose
-    c, s = jnp.cos(th), jnp.sin(th)
-    xy = body @ jnp.array([[c, s], [-s, c]]) + jnp.array([x, y])
-    return jnp.concatenate([xy, jnp.full((4, 1), z)], axis=1)
+def box_top_corners(pose):
+    return object_features_world(jnp.asarray(pose, jnp.float32), BOX)
 
 
 def true_state(pose, delta=0.0, L=float(np.sqrt(0.8))):

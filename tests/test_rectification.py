@@ -298,3 +298,32 @@ def test_vmap_over_frames():
     out = jax.vmap(analyse, in_axes=(None, 0, None))(jnp.asarray(tgt), jnp.asarray(curs), 0.0)[1]
     for k, p in enumerate(poses):
         assert abs(S.wrap(float(out.phi_bar[k]) - p[2])) < 1e-8
+
+
+def test_fused_rectifier_jit_vmap_grad():
+    """fuse_rectifiers under jit, and its gradient (through the per-frame closed forms) matches finite differences."""
+    cam = S.camera((3.0, -16.0, 9.0))
+    tgt, _, _ = visible_pair(cam, (0.0, 0.0, 0.0))
+    curs = np.stack([visible_pair(cam, p)[1] for p in [(1.0, -3.0, 0.9), (-2.0, -7.0, -1.2), (2.0, -6.0, 2.0)]])
+    _, probe, _ = visible_pair(cam, (1.5, -5.0, 0.4))
+    nrm = normaliser(jnp.asarray(tgt))
+    tq = normalise_points(nrm, jnp.asarray(tgt))
+
+    def f(c):
+        frames = jax.vmap(frame_T, in_axes=(None, 0))(jnp.asarray(tgt), c)
+        T, _, _ = fuse_rectifiers(frames, tq)
+        return image_state(tq, normalise_points(nrm, jnp.asarray(probe)), T, 0.2).alpha_bar
+
+    c0 = jnp.asarray(curs)
+    g = jax.jit(jax.grad(f))(c0)
+    assert np.all(np.isfinite(np.asarray(g)))
+    fj = jax.jit(f)
+    eps = 1e-5
+    for idx in [(0, 0, 0), (1, 2, 1), (2, 3, 0)]:
+        e = np.zeros(c0.shape)
+        e[idx] = eps
+        fd = (float(fj(c0 + e)) - float(fj(c0 - e))) / (2 * eps)
+        assert abs(float(g[idx]) - fd) < 1e-6 * max(1.0, abs(fd)), idx
+    # Noise-free, the fused rectifier gives the exact state.
+    rho, alpha, phi = S.true_state((1.5, -5.0, 0.4), 0.2)
+    assert abs(float(fj(c0)) - alpha) < 1e-8

@@ -1,0 +1,64 @@
+"""The pushvs command line: bad input exits 2 with a message that names the culprit; reproduce-paper writes its files."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+ENV = dict(os.environ, JAX_PLATFORMS="cpu")
+
+
+def pushvs(*args, cwd=None):
+    return subprocess.run([sys.executable, "-m", "pushvs_jax.cli", *args], capture_output=True, text=True, env=ENV, cwd=cwd, timeout=600)
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--set", "camera.focal=900"], "camera.focal"),
+    (["--set", "camera.focal_px=-5"], "camera.focal_px"),
+    (["--set", "rectifier.mode=sideways"], "rectifier.mode"),
+    (["--set", "camera.eye=[0,-4,60]", "--set", "camera.up=[0,1,0]", "--set", "camera.focal_px=20000"], "camera"),
+])
+def test_bad_input_exits_2_without_traceback(args, needle):
+    r = pushvs("reproduce-paper", "--out", "unused", *args)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.startswith("error: ") and needle in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_bad_config_file_names_file_and_key(tmp_path):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text("[gains]\nk_rho = 'fast'\n")
+    r = pushvs("reproduce-paper", "--config", str(cfg), "--out", str(tmp_path / "o"))
+    assert r.returncode == 2 and str(cfg) in r.stderr and "gains.k_rho" in r.stderr
+
+
+def test_reproduce_paper_writes_its_files(tmp_path):
+    out = tmp_path / "paper"
+    r = pushvs("reproduce-paper", "--out", str(out), "--set", "run.horizon_s=60")
+    assert r.returncode == 0, r.stderr
+    assert "case0" in r.stdout and "converged" in r.stdout
+    for name in ["fig6_paths", "fig7_speeds", "fig8_states", "camera_view"]:
+        for ext in ("png", "pdf"):
+            assert (out / f"{name}.{ext}").stat().st_size > 5000
+    doc = json.loads((out / "summary.json").read_text())
+    assert set(["cases", "gains", "margins", "version"]) <= set(doc)
+    assert [c["converged"] for c in doc["cases"]] == [True, True, True]
+    for c in doc["cases"]:
+        assert {"start", "converged", "time_to_converge_s", "final_position_error_m", "final_orientation_error_deg",
+                "failure", "min_pushing_speed_m_s"} <= set(c)
+    assert doc["margins"]["eq19_printed"] > 0 and "ordering_corrected" in doc["margins"]
+    z = np.load(out / "trajectories.npz")
+    C, T = z["object_pose"].shape[:2]
+    assert C == 3 and z["t"].shape == (T,)
+    shapes = {"object_pose": (C, T, 3), "robot_pose": (C, T, 2, 3), "est_state": (C, T, 3), "true_state": (C, T, 3),
+              "cmd": (C, T, 2), "robot_cmd": (C, T, 2, 2), "contact": (C, T, 2), "failure": (C,)}
+    for k, s in shapes.items():
+        assert z[k].shape == s, k
+
+
+def test_mjx_backend_is_refused_clearly(tmp_path):
+    r = pushvs("reproduce-paper", "--backend", "mjx", "--out", str(tmp_path / "o"))
+    assert r.returncode == 2 and "mjx" in r.stderr and "Traceback" not in r.stderr
