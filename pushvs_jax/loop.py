@@ -44,6 +44,7 @@ from .vision import (
 class LoopSettings:
     """Options that shape the compiled program (static).  Times in frames of the camera."""
 
+    backend: str = "ideal"  # "ideal" | "mjx"
     n_frames: int = 1200  # camera frames in the horizon
     substeps: int = 5  # plant steps per camera frame
     dt: float = 0.02  # plant time step (s)
@@ -82,6 +83,8 @@ class RolloutParams(NamedTuple):
     key: jax.Array  # PRNG key for pixel noise
     noise_px: jax.Array  # pixel noise std (px)
     mu_c: jax.Array  # robot-object friction
+    mu_f: jax.Array  # object-floor friction (MJX plant)
+    mass: jax.Array  # object mass (kg, MJX plant)
     box: jax.Array  # (3,) box size (m): width (body x), depth (body y), height
     max_speed: jax.Array  # robots' speed limit (m/s)
     max_turn: jax.Array  # robots' turn-rate limit (rad/s)
@@ -123,8 +126,59 @@ def calibration_poses(n, dtype):
 TRACE_COUNT = [0]  # rollouts traced (compiled) so far: tests check that a batch compiles once
 
 
+class Plant(NamedTuple):
+    """What the loop needs of a plant (closures over one rollout's parameters).
+
+    state0: the initial plant state (any pytree).
+    step(state, speed (2,), turn (2,)) -> (state, in_contact (2,) bool, failure code (int32, NONE if none)):
+      one camera frame's worth of plant steps under held commands.
+    object_pose(state) -> (3,); robot_poses(state) -> (2, 3); drift(state) -> () m.
+    """
+
+    state0: object
+    step: object
+    object_pose: object
+    robot_poses: object
+    drift: object
+
+
+def ideal_plant(p: "RolloutParams", settings: "LoopSettings", start, delta, pp_true, faces) -> Plant:
+    state0 = IdealState(pose=start, heading=jnp.full((2,), start[2] + delta), r=pp_true.r)
+    r0 = pp_true.r
+
+    def step(state, speed, turn):
+        def sub(c, _):
+            pl, onf = c
+            nxt, info = ideal_step(pl, delta, speed, turn, faces, settings.dt)
+            return (nxt, onf & info.on_face), None
+
+        (state_n, on_face), _ = jax.lax.scan(sub, (state, jnp.ones((2,), bool)), None, length=settings.substeps)
+        # A contact that slid off its face is lost at once (the ideal plant has no other way to lose it).
+        code = jnp.where(jnp.all(on_face), Failure.NONE, Failure.CONTACT_LOST).astype(jnp.int32)
+        return state_n, on_face, code
+
+    return Plant(
+        state0=state0,
+        step=step,
+        object_pose=lambda s: s.pose,
+        robot_poses=lambda s: robot_poses(s, delta, settings.robot_radius),
+        drift=lambda s: jnp.max(jnp.sqrt(jnp.sum((s.r - r0) ** 2, axis=1))),
+    )
+
+
+PLANTS = {"ideal": ideal_plant}
+
+
+def _plant_factory(backend: str):
+    if backend not in PLANTS and backend == "mjx":
+        from .sim import mjx_loop  # noqa: F401  (registers the MJX plant)
+    if backend not in PLANTS:
+        raise ValueError(f"unknown backend {backend!r}; choose one of {sorted(set(PLANTS) | {'mjx'})}")
+    return PLANTS[backend]
+
+
 def rollout(params: RolloutParams, settings: LoopSettings):
-    """One closed-loop rollout on the ideal plant.  Returns (Summary, trajectory dict or None)."""
+    """One closed-loop rollout on the plant ``settings.backend``.  Returns (Summary, trajectory dict or None)."""
     TRACE_COUNT[0] += 1
     dt_ = _dtype(settings)
     p = jax.tree.map(lambda x: jnp.asarray(x, dt_) if jnp.issubdtype(jnp.asarray(x).dtype, jnp.floating) else x, params)
@@ -190,8 +244,7 @@ def rollout(params: RolloutParams, settings: LoopSettings):
     faces = faces_of(poly_true, pp_true.edges, delta)
     r_bar_x = pp_bar.r[:, 0]
     r_bar_norm = jnp.sqrt(jnp.sum(pp_bar.r**2, axis=1))
-    plant0 = IdealState(pose=start, heading=jnp.full((2,), start[2] + delta), r=pp_true.r)
-    r0 = pp_true.r
+    plant = _plant_factory(settings.backend)(p, settings, start, delta, pp_true, faces)
     rho0 = jnp.sqrt(jnp.sum(start[:2] ** 2))
 
     def true_state(pose):
@@ -200,11 +253,12 @@ def rollout(params: RolloutParams, settings: LoopSettings):
         return jnp.stack([rho, wrap(pose[2] + delta - beta), wrap(pose[2])])
 
     def frame(carry, key):
-        (plant, rect, alive, failure, t_fail, conv, t_conv, acc, n_degen, n_pull, i) = carry
+        (pstate, rect, alive, failure, t_fail, conv, t_conv, acc, n_degen, n_pull, i) = carry
         t = i.astype(dt_) * settings.camera_dt
         ko, km = jax.random.split(key)
-        px, vis = see(plant.pose, ko)
-        robots = robot_poses(plant, delta, settings.robot_radius)
+        pose = plant.object_pose(pstate)
+        px, vis = see(pose, ko)
+        robots = plant.robot_poses(pstate)
         rear, front = robot_markers_world(robots, settings.marker_height, settings.marker_spacing)
         mpx, mvis = project(cam, jnp.concatenate([rear, front]))
         mpx = add_pixel_noise(km, mpx, p.noise_px)
@@ -228,7 +282,7 @@ def rollout(params: RolloutParams, settings: LoopSettings):
         n_pull = jnp.where(pulling, n_pull + 1, 0)
         viol21 = (jnp.abs(st.alpha_bar) > jnp.pi / 2) | (jnp.abs(st.psi_bar) > jnp.pi / 2)
         viol23 = angular_speed_margin(v, w, r_bar_norm[0], r_bar_norm[1]) < 0
-        finite = jnp.all(jnp.isfinite(jnp.stack([st.rho_bar, st.alpha_bar, st.phi_bar, v, w]))) & jnp.all(jnp.isfinite(plant.pose))
+        finite = jnp.all(jnp.isfinite(jnp.stack([st.rho_bar, st.alpha_bar, st.phi_bar, v, w]))) & jnp.all(jnp.isfinite(pose))
         events = jnp.stack([
             ~finite,
             jnp.array(False),
@@ -251,17 +305,12 @@ def rollout(params: RolloutParams, settings: LoopSettings):
         speed = jnp.where(act & ~degenerate, jnp.maximum(speed, 0.0), 0.0)
         turn = jnp.where(act & ~degenerate, turn, 0.0)
 
-        def sub(c, _):
-            pl, onf = c
-            nxt, info = ideal_step(pl, delta, speed, turn, faces, settings.dt)
-            return (nxt, onf & info.on_face), None
-
-        (plant_n, on_face), _ = jax.lax.scan(sub, (plant, jnp.ones((2,), bool)), None, length=settings.substeps)
-        lost = act & ~jnp.all(on_face)
-        failure = jnp.where(lost, jnp.int32(Failure.CONTACT_LOST), failure)
+        pstate_n, on_face, code = plant.step(pstate, speed, turn)
+        lost = act & (code != Failure.NONE)
+        failure = jnp.where(lost, code, failure)
         t_fail = jnp.where(lost, t + settings.camera_dt, t_fail)
-        plant_n = jax.tree.map(lambda a, b: jnp.where(act, a, b), plant_n, plant)
-        ts = true_state(plant_n.pose)
+        pstate_n = jax.tree.map(lambda a, b: jnp.where(act, a, b), pstate_n, pstate)
+        ts = true_state(plant.object_pose(pstate_n))
         now_conv = act & ~lost & (ts[0] < settings.rho_frac * rho0) & (jnp.abs(ts[2]) < settings.phi_tol)
         t_conv = jnp.where(now_conv & ~conv, t + settings.camera_dt, t_conv)
         conv = conv | now_conv
@@ -269,19 +318,19 @@ def rollout(params: RolloutParams, settings: LoopSettings):
         acc = dict(
             min_speed=jnp.where(act & ~degenerate, jnp.minimum(acc["min_speed"], min_speed_cmd), acc["min_speed"]),
             max_alpha=jnp.where(act, jnp.maximum(acc["max_alpha"], jnp.abs(st.alpha_bar)), acc["max_alpha"]),
-            max_drift=jnp.maximum(acc["max_drift"], jnp.max(jnp.sqrt(jnp.sum((plant_n.r - r0) ** 2, axis=1)))),
+            max_drift=jnp.maximum(acc["max_drift"], plant.drift(pstate_n)),
             n21=acc["n21"] + (act & viol21),
             n23=acc["n23"] + (act & viol23),
             naff=acc["naff"] + (act & (out.status == VisionStatus.AFFINE_ONLY)),
             npull=acc["npull"] + (act & pulling),
         )
         rec = dict(
-            t=t, object_pose=plant.pose, robot_pose=robots, est_state=jnp.stack([st.rho_bar, st.alpha_bar, st.phi_bar]),
-            true_state=true_state(plant.pose), cmd=jnp.stack([v, w]), robot_cmd=jnp.stack([speed, turn], axis=1),
+            t=t, object_pose=pose, robot_pose=robots, est_state=jnp.stack([st.rho_bar, st.alpha_bar, st.phi_bar]),
+            true_state=true_state(pose), cmd=jnp.stack([v, w]), robot_cmd=jnp.stack([speed, turn], axis=1),
             contact=jnp.stack([on_face[0], on_face[1]]) & act, valid=act, features_px=px,
             marker_px=jnp.stack([mpx[:2], mpx[2:]], axis=1),
         )
-        carry = (plant_n, out.rectifier, alive, failure, t_fail, conv, t_conv, acc, n_degen, n_pull, i + 1)
+        carry = (pstate_n, out.rectifier, alive, failure, t_fail, conv, t_conv, acc, n_degen, n_pull, i + 1)
         return carry, rec
 
     nan = jnp.array(jnp.nan, dt_)
@@ -290,7 +339,7 @@ def rollout(params: RolloutParams, settings: LoopSettings):
     fail0 = jnp.where(feasible0, Failure.NONE, Failure.NO_FEASIBLE_PUSHING_POINTS).astype(jnp.int32)
     fail0 = jnp.where(jnp.all(target_vis) & jnp.all(vis0), fail0, jnp.int32(Failure.OUT_OF_VIEW))
     fail0 = jnp.where(jnp.all(jnp.isfinite(start)), fail0, jnp.int32(Failure.NUMERICAL))
-    carry0 = (plant0, rect, fail0 == Failure.NONE, fail0, jnp.where(fail0 == Failure.NONE, nan, 0.0), jnp.array(False), nan,
+    carry0 = (plant.state0, rect, fail0 == Failure.NONE, fail0, jnp.where(fail0 == Failure.NONE, nan, 0.0), jnp.array(False), nan,
               acc0, jnp.int32(0), jnp.int32(0), jnp.int32(0))
     keys = jax.random.split(k_run, settings.n_frames)
     R = settings.record_every
@@ -306,9 +355,9 @@ def rollout(params: RolloutParams, settings: LoopSettings):
     else:
         carry, _ = jax.lax.scan(lambda c, k: (frame(c, k)[0], None), carry0, keys)
         traj = None
-    (plant, rect, alive, failure, t_fail, conv, t_conv, acc, _, _, _) = carry
+    (pstate, rect, alive, failure, t_fail, conv, t_conv, acc, _, _, _) = carry
     failure = jnp.where((failure == Failure.NONE) & ~conv, jnp.int32(Failure.NOT_CONVERGED), failure)
-    ts = true_state(plant.pose)
+    ts = true_state(plant.object_pose(pstate))
     summary = Summary(
         converged=conv & (failure == Failure.NONE),
         t_converge=t_conv,

@@ -39,6 +39,7 @@ def settings_from_config(cfg: Config, record: bool = True) -> LoopSettings:
     record_every = int(round(run.camera_hz / run.record_hz)) if record else 0
     camera_dt = 1.0 / run.camera_hz
     return LoopSettings(
+        backend=run.backend,
         n_frames=n_frames,
         substeps=substeps,
         dt=1.0 / run.plant_hz,
@@ -90,6 +91,8 @@ def params_from_config(cfg: Config) -> RolloutParams:
         key=jax.random.split(jax.random.PRNGKey(cfg.run.seed), n),
         noise_px=stack(cfg.camera.noise_px),
         mu_c=stack(cfg.object.mu_c),
+        mu_f=stack(cfg.object.mu_f),
+        mass=stack(cfg.object.mass),
         box=stack(jnp.asarray(cfg.object.size)),
         max_speed=stack(cfg.robots.max_speed),
         max_turn=stack(cfg.robots.max_turn_rate),
@@ -127,8 +130,11 @@ def warn_margins(margins: dict) -> list[str]:
 
 def run_cases(cfg: Config, record: bool = True):
     """Run every case of the config through one compiled rollout; returns numpy (summary, traj, timing)."""
-    if cfg.run.backend != "ideal":
-        raise BackendUnavailable(f"run.backend = {cfg.run.backend!r}: only the 'ideal' plant is available in this version")
+    if cfg.run.backend == "mjx":
+        try:
+            from ..sim import mjx_loop  # noqa: F401
+        except ImportError as e:
+            raise BackendUnavailable(f"run.backend = 'mjx' is not available in this version ({e})") from None
     settings = settings_from_config(cfg, record=record)
     params = params_from_config(cfg)
     fn = batched_rollout(settings)

@@ -1,0 +1,552 @@
+"""The MJX plant: a box pushed over a floor by two non-holonomic robots, in MuJoCo MJX.
+
+The same commands as the ideal plant (``ideal.py``) drive it: per robot a
+forward speed v_i along its heading and a turn rate omega_i.  The scene is
+``xmls/push_scene.xml``; docs/mjx_plant.md gives the choices and the measured
+numbers behind them.
+
+Conventions (those of ``ideal.py`` and ``scene.py``): world z up, floor z = 0;
+object pose (x, y, theta), theta the box's body angle (CCW); an angle h
+"measured like theta" is the direction (-sin h, cos h).  A robot's heading is
+its hinge angle.  Robot 0 is the left pusher, robot 1 the right one.
+
+API
+---
+``load_model(**overrides) -> mujoco.MjModel``   the scene, with overrides
+``put_model(m) -> mjx.Model``                   on the device, impl="jax"
+``randomize(model, mu_f, mu_c, box_size, box_mass, max_speed, max_turn)``
+                                                -> (batched model, in_axes)
+``with_params(model, ...)``                     one rollout's model
+``init_state(model, object_pose, delta, r_contacts, robot_radius, box_size)``
+                                                -> mjx.Data, robots touching the box
+``step(model, data, speed, turn, n_substeps)``  -> (data, StepInfo)
+readouts: ``object_pose``, ``robot_poses``, ``contact_info``, ``box_tilt``,
+``tipped``, ``is_finite``, ``floor_support``.
+
+Everything is a pure function of arrays: jit and vmap it (the batched model
+with its ``in_axes``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from .scene import direction
+
+__all__ = [
+    "XML_PATH",
+    "Layout",
+    "LAYOUT",
+    "load_model",
+    "put_model",
+    "randomize",
+    "with_params",
+    "MjxState",
+    "init_state",
+    "step",
+    "StepInfo",
+    "ContactInfo",
+    "object_pose",
+    "robot_poses",
+    "robot_velocities",
+    "contact_info",
+    "floor_support",
+    "box_tilt",
+    "tipped",
+    "is_finite",
+    "limits",
+]
+
+XML_PATH = Path(__file__).parent / "xmls" / "push_scene.xml"
+
+TIP_THRESHOLD = float(np.deg2rad(10.0))  # rad: box tilt beyond which it counts as tipped
+CONTACT_DIST = 1e-4  # m: a bumper within this distance of the box (or penetrating) is in contact
+
+
+@dataclasses.dataclass(frozen=True)
+class Layout:
+    """Static indices into the scene's arrays (fixed by the XML; checked by load_model)."""
+
+    box_body: int = 1
+    robot_bodies: tuple[int, int] = (2, 3)
+    floor_geom: int = 0
+    box_geom: int = 1
+    bumper_geoms: tuple[int, int] = (3, 5)
+    floor_pair: int = 0
+    bumper_pairs: tuple[int, int] = (1, 2)
+    box_qpos: int = 0  # 7: x y z qw qx qy qz
+    box_qvel: int = 0  # 6: linear (world), angular (body frame)
+    robot_qpos: tuple[int, int] = (7, 10)  # 3 each: x, y, heading
+    robot_qvel: tuple[int, int] = (6, 9)
+    robot_act: tuple[int, int] = (0, 3)  # 3 each: vx, vy (world), omega
+
+
+LAYOUT = Layout()
+
+
+def _check_layout(m: mujoco.MjModel) -> None:
+    L = LAYOUT
+    nid = lambda t, n: mujoco.mj_name2id(m, t, n)  # noqa: E731
+    B, G, J, A, P = (mujoco.mjtObj.mjOBJ_BODY, mujoco.mjtObj.mjOBJ_GEOM, mujoco.mjtObj.mjOBJ_JOINT,
+                     mujoco.mjtObj.mjOBJ_ACTUATOR, mujoco.mjtObj.mjOBJ_PAIR)
+    ok = (nid(B, "box") == L.box_body and nid(G, "floor") == L.floor_geom and nid(G, "box_geom") == L.box_geom
+          and nid(P, "floor_box") == L.floor_pair and m.nq == 13 and m.nv == 12 and m.nu == 6)
+    for i in range(2):
+        ok &= nid(B, f"robot{i}") == L.robot_bodies[i]
+        ok &= nid(G, f"robot{i}_bumper") == L.bumper_geoms[i]
+        ok &= nid(P, f"bumper{i}_box") == L.bumper_pairs[i]
+        ok &= m.jnt_qposadr[nid(J, f"robot{i}_x")] == L.robot_qpos[i]
+        ok &= m.jnt_dofadr[nid(J, f"robot{i}_x")] == L.robot_qvel[i]
+        ok &= nid(A, f"robot{i}_vx") == L.robot_act[i]
+    if not ok:
+        raise ValueError("push_scene.xml does not have the layout mjx_plant.LAYOUT expects")
+
+
+# ----------------------------------------------------------------------------
+# model
+# ----------------------------------------------------------------------------
+
+_CONES = {"elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC, "pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL}
+_INTEGRATORS = {"euler": mujoco.mjtIntegrator.mjINT_EULER, "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST}
+
+
+def load_model(
+    *,
+    timestep: float | None = None,
+    iterations: int | None = None,
+    ls_iterations: int | None = None,
+    cone: str | None = None,
+    impratio: float | None = None,
+    integrator: str | None = None,
+    mu_f: float | None = None,
+    mu_c: float | None = None,
+    box_size=None,
+    box_mass: float | None = None,
+    box_damping: float | None = None,
+    max_speed: float | None = None,
+    max_turn: float | None = None,
+    robot_radius: float | None = None,
+    bumper_radius: float | None = None,
+    bumper_height: float | None = None,
+    robot_mass: float | None = None,
+    servo_gain: float | None = None,
+    turn_gain: float | None = None,
+    contact_solref=None,
+) -> mujoco.MjModel:
+    """The scene as a compiled MjModel; every keyword overrides the XML's value (None: keep it).
+
+    robot_radius: distance from a robot's centre to the front of its bumper
+    (the ideal plant's ``radius``); servo_gain (N s/m) and turn_gain (N m s/rad)
+    set both the motor gain and the joint damping of the velocity servos;
+    box_damping (N s/m, N m s) is damping on the box's free joint (0 in the XML).
+    """
+    spec = mujoco.MjSpec.from_file(str(XML_PATH))
+    o = spec.option
+    if timestep is not None:
+        o.timestep = timestep
+    if iterations is not None:
+        o.iterations = iterations
+    if ls_iterations is not None:
+        o.ls_iterations = ls_iterations
+    if cone is not None:
+        o.cone = _CONES[cone]
+    if impratio is not None:
+        o.impratio = impratio
+    if integrator is not None:
+        o.integrator = _INTEGRATORS[integrator]
+    if mu_f is not None:
+        spec.pair("floor_box").friction[:2] = mu_f
+    if mu_c is not None:
+        for i in range(2):
+            spec.pair(f"bumper{i}_box").friction[:2] = mu_c
+    g = spec.geom("box_geom")
+    if box_size is not None:
+        size = np.asarray(box_size, float)
+        g.size = 0.5 * size
+        spec.body("box").pos = [0.0, 0.0, 0.5 * size[2]]
+    if box_mass is not None:
+        g.mass = box_mass
+    if box_damping is not None:
+        spec.joint("box_free").damping = box_damping
+    if contact_solref is not None:
+        for p in spec.pairs:
+            p.solref = list(contact_solref)
+    for i in range(2):
+        bump = spec.geom(f"robot{i}_bumper")
+        rb = float(bump.size[0]) if bumper_radius is None else bumper_radius
+        nose = float(bump.pos[1] + bump.size[0]) if robot_radius is None else robot_radius
+        z = float(bump.pos[2]) if bumper_height is None else bumper_height
+        bump.size[0] = rb
+        bump.pos = [0.0, nose - rb, z]
+        if robot_mass is not None:
+            spec.body(f"robot{i}").mass = robot_mass
+        for ax, gain, lim in (("x", servo_gain, max_speed), ("y", servo_gain, max_speed), ("h", turn_gain, max_turn)):
+            act = spec.actuator(f"robot{i}_" + {"x": "vx", "y": "vy", "h": "w"}[ax])
+            if gain is not None:
+                spec.joint(f"robot{i}_{ax}").damping = gain
+                act.gainprm[0] = gain
+            if lim is not None:
+                act.ctrlrange = [-lim, lim]
+    m = spec.compile()
+    _check_layout(m)
+    return m
+
+
+def put_model(m: mujoco.MjModel) -> mjx.Model:
+    """The model on the device (MJX's JAX implementation; its solver settings are m.opt's)."""
+    return mjx.put_model(m, impl="jax")
+
+
+def _box_fields(model: mjx.Model, mu_f, mu_c, box_size, box_mass, max_speed, max_turn) -> dict:
+    """The model fields one rollout's parameters set (None: leave the field as it is)."""
+    L = LAYOUT
+    out = {}
+    if mu_f is not None or mu_c is not None:
+        pf = model.pair_friction
+        if mu_f is not None:
+            pf = pf.at[L.floor_pair, :2].set(mu_f)
+        if mu_c is not None:
+            pf = pf.at[np.array(L.bumper_pairs), :2].set(mu_c)
+        out["pair_friction"] = pf
+    if box_size is not None:
+        half = 0.5 * jnp.asarray(box_size, model.geom_size.dtype)
+        out["geom_size"] = model.geom_size.at[L.box_geom].set(half)
+        out["geom_rbound"] = model.geom_rbound.at[L.box_geom].set(jnp.sqrt(jnp.sum(half**2)))
+        out["geom_aabb"] = model.geom_aabb.at[L.box_geom, 3:].set(half)
+    if box_size is not None or box_mass is not None:
+        mass = model.body_mass[L.box_body] if box_mass is None else jnp.asarray(box_mass, model.body_mass.dtype)
+        if box_size is None:
+            full = 2.0 * model.geom_size[L.box_geom]
+        else:
+            full = jnp.asarray(box_size, model.geom_size.dtype)
+        sq = full**2
+        inertia = mass / 12.0 * jnp.stack([sq[1] + sq[2], sq[0] + sq[2], sq[0] + sq[1]])
+        inv_rot = jnp.mean(1.0 / inertia)
+        out["body_mass"] = model.body_mass.at[L.box_body].set(mass)
+        out["body_inertia"] = model.body_inertia.at[L.box_body].set(inertia)
+        out["body_invweight0"] = model.body_invweight0.at[L.box_body].set(jnp.stack([1.0 / mass, inv_rot]))
+        dof = model.dof_invweight0.at[L.box_qvel:L.box_qvel + 3].set(1.0 / mass)
+        out["dof_invweight0"] = dof.at[L.box_qvel + 3:L.box_qvel + 6].set(inv_rot)
+        stm = model.body_subtreemass.at[L.box_body].set(mass)
+        out["body_subtreemass"] = stm.at[0].set(jnp.sum(stm[1:]))
+    if max_speed is not None or max_turn is not None:
+        cr = model.actuator_ctrlrange
+        for a in L.robot_act:
+            if max_speed is not None:
+                v = jnp.asarray(max_speed, cr.dtype)
+                cr = cr.at[a:a + 2].set(jnp.stack([-v, v])[None, :])
+            if max_turn is not None:
+                w = jnp.asarray(max_turn, cr.dtype)
+                cr = cr.at[a + 2].set(jnp.stack([-w, w]))
+        out["actuator_ctrlrange"] = cr
+    return out
+
+
+def with_params(model: mjx.Model, mu_f=None, mu_c=None, box_size=None, box_mass=None, max_speed=None, max_turn=None):
+    """One rollout's model: friction (floor mu_f, bumper mu_c), box size (3,) and mass, robot limits."""
+    return model.tree_replace(_box_fields(model, mu_f, mu_c, box_size, box_mass, max_speed, max_turn))
+
+
+def randomize(model: mjx.Model, mu_f, mu_c, box_size, box_mass, max_speed, max_turn):
+    """A batched model over per-rollout parameters, and its ``in_axes`` (the mujoco_playground way).
+
+    mu_f, mu_c, box_mass, max_speed, max_turn: (B,) (or scalars, broadcast);
+    box_size: (B, 3) (or (3,)).  Returns ``(batched_model, in_axes)``: the
+    varied fields carry a leading batch axis (in_axes 0), every other leaf is
+    shared (in_axes None), so ``jax.vmap(f, in_axes=(in_axes, ...))`` works.
+    """
+    args = [jnp.asarray(a) for a in (mu_f, mu_c, box_mass, max_speed, max_turn)]
+    size = jnp.asarray(box_size)
+    n = max([a.shape[0] if a.ndim else 1 for a in args] + [size.shape[0] if size.ndim == 2 else 1])
+    args = [jnp.broadcast_to(a, (n,)) for a in args]
+    size = jnp.broadcast_to(size, (n, 3))
+    mf, mc, mass, vmax, wmax = args
+
+    def one(mf, mc, size, mass, vmax, wmax):
+        return _box_fields(model, mf, mc, size, mass, vmax, wmax)
+
+    fields = jax.vmap(one)(mf, mc, size, mass, vmax, wmax)
+    batched = model.tree_replace(fields)
+    in_axes = jax.tree_util.tree_map(lambda _: None, model)
+    in_axes = in_axes.tree_replace({k: 0 for k in fields})
+    return batched, in_axes
+
+
+def limits(model: mjx.Model):
+    """(max_speed, max_turn) the model holds (its motors' ctrlrange)."""
+    a = LAYOUT.robot_act[0]
+    return model.actuator_ctrlrange[a, 1], model.actuator_ctrlrange[a + 2, 1]
+
+
+# ----------------------------------------------------------------------------
+# state
+# ----------------------------------------------------------------------------
+
+class MjxState(NamedTuple):
+    """What a closed loop carries for this plant: the physics data and the motion direction (body frame)."""
+
+    data: mjx.Data
+    delta: jax.Array
+
+
+def _rotz(th):
+    c, s = jnp.cos(th), jnp.sin(th)
+    return jnp.array([[c, -s], [s, c]])
+
+
+def _nose(model: mjx.Model):
+    """(bumper radius, distance from robot centre to bumper centre) from the model."""
+    g = LAYOUT.bumper_geoms[0]
+    return model.geom_size[g, 0], model.geom_pos[g, 1]
+
+
+def init_state(model: mjx.Model, object_pose, delta, r_contacts, robot_radius=None, box_size=None, gap=0.0) -> mjx.Data:
+    """Data with the box at ``object_pose`` (x, y, theta) and both robots touching it.
+
+    r_contacts: (2, 2) contact points in the motion frame of ``delta`` (x right
+    of d, y along d), left robot first; each on the box boundary.  Both robots
+    face the motion direction (heading theta + delta).  Each bumper sphere
+    touches the box at its contact point (centre ``bumper_radius`` out along
+    the face's outward normal, plus ``gap``), and the robot's centre is the
+    bumper centre minus (robot_radius - bumper_radius) along the heading, so
+    for a push along the face normal the robot's centre is robot_radius behind
+    its contact, as in ``ideal.robot_poses``.  robot_radius / box_size None:
+    the model's.  Runs ``mjx.forward`` once.
+    """
+    L = LAYOUT
+    dt_ = model.geom_size.dtype
+    pose = jnp.asarray(object_pose, dt_)
+    delta = jnp.asarray(delta, dt_)
+    r = jnp.asarray(r_contacts, dt_)
+    rb, off = _nose(model)
+    if robot_radius is not None:
+        off = jnp.asarray(robot_radius, dt_) - rb
+    half = model.geom_size[L.box_geom] if box_size is None else 0.5 * jnp.asarray(box_size, dt_)
+    d = direction(delta)
+    e = jnp.stack([d[1], -d[0]])
+    body = r[:, :1] * e + r[:, 1:] * d  # (2, 2) body-frame contacts
+    # Outward normal of the face each contact is on: the axis it is most "out" along.
+    on_x = jnp.abs(body[:, 0]) / half[0] >= jnp.abs(body[:, 1]) / half[1]
+    n_body = jnp.where(on_x[:, None], jnp.stack([jnp.sign(body[:, 0]), jnp.zeros(2, dt_)], 1),
+                       jnp.stack([jnp.zeros(2, dt_), jnp.sign(body[:, 1])], 1))
+    R = _rotz(pose[2])
+    contact_w = body @ R.T + pose[:2]
+    n_w = n_body @ R.T
+    heading = jnp.full((2,), pose[2] + delta)
+    sphere = contact_w + (rb + gap) * n_w
+    centre = sphere - off * direction(heading)
+    qpos = jnp.zeros(model.nq, dt_)
+    quat = jnp.stack([jnp.cos(pose[2] / 2), 0.0 * pose[2], 0.0 * pose[2], jnp.sin(pose[2] / 2)])
+    qpos = qpos.at[L.box_qpos:L.box_qpos + 7].set(jnp.concatenate([pose[:2], half[2:3], quat]))
+    for i in range(2):
+        a = L.robot_qpos[i]
+        qpos = qpos.at[a:a + 3].set(jnp.concatenate([centre[i], heading[i:i + 1]]))
+    data = mjx.make_data(model)
+    data = data.replace(qpos=qpos)
+    return mjx.forward(model, data)
+
+
+# ----------------------------------------------------------------------------
+# readouts (pure functions of data)
+# ----------------------------------------------------------------------------
+
+def object_pose(data: mjx.Data):
+    """(3,) box x, y and body angle theta (yaw, wrapped to (-pi, pi])."""
+    q = data.qpos[LAYOUT.box_qpos:LAYOUT.box_qpos + 7]
+    w, x, y, z = q[3], q[4], q[5], q[6]
+    yaw = jnp.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return jnp.stack([q[0], q[1], yaw])
+
+
+def robot_poses(data: mjx.Data):
+    """(2, 3) robots' x, y, heading (the hinge angle, unwrapped)."""
+    return jnp.stack([data.qpos[a:a + 3] for a in LAYOUT.robot_qpos])
+
+
+def robot_velocities(data: mjx.Data):
+    """(2, 3) robots' forward speed (along heading), lateral speed (to the right of it), turn rate."""
+    out = []
+    for a, v in zip(LAYOUT.robot_qpos, LAYOUT.robot_qvel):
+        h = data.qpos[a + 2]
+        vel = data.qvel[v:v + 2]
+        d = direction(h)
+        e = jnp.stack([d[1], -d[0]])
+        out.append(jnp.stack([vel @ d, vel @ e, data.qvel[v + 2]]))
+    return jnp.stack(out)
+
+
+def box_tilt(data: mjx.Data):
+    """Angle (rad) between the box's z axis and the world's."""
+    zz = data.xmat[LAYOUT.box_body][2, 2]
+    return jnp.arccos(jnp.clip(zz, -1.0, 1.0))
+
+
+def tipped(data: mjx.Data, threshold=TIP_THRESHOLD):
+    return box_tilt(data) > threshold
+
+
+def is_finite(data: mjx.Data):
+    return jnp.all(jnp.isfinite(data.qpos)) & jnp.all(jnp.isfinite(data.qvel))
+
+
+def _contacts(data: mjx.Data):
+    return data._impl.contact  # MJX (impl="jax") keeps the contact arrays here
+
+
+def _contact_force(model: mjx.Model, data: mjx.Data, idx):
+    """(normal, tangent1, tangent2) force of contact idx in its contact frame."""
+    c = _contacts(data)
+    adr = jnp.asarray(c.efc_address)[idx]
+    f = data._impl.efc_force
+    if model.opt.cone == mjx.ConeType.ELLIPTIC:
+        return jnp.stack([f[adr], f[adr + 1], f[adr + 2]])
+    mu = c.friction[idx, :2]
+    e = jnp.stack([f[adr + k] for k in range(4)])  # pyramid edges (+t1, -t1, +t2, -t2)
+    return jnp.stack([jnp.sum(e), mu[0] * (e[0] - e[1]), mu[1] * (e[2] - e[3])])
+
+
+class ContactInfo(NamedTuple):
+    """Per robot (2,) unless noted.
+
+    in_contact     bumper within CONTACT_DIST of the box (or penetrating)
+    penetration    m, >= 0
+    normal_force   N, the bumper's push on the box
+    cone_usage     |friction force| / (mu_c normal force): 1 on the cone's boundary
+    slide_speed    m/s, bumper's velocity relative to the box's material point under it, along the face
+                   (horizontal, positive to the left looking from the robot at the face)
+    approach_speed m/s, the same relative velocity along the contact normal (into the box > 0)
+    box_slip       () box's lateral speed over its forward speed, in the motion frame of delta
+    box_forward    () box's speed along its motion direction (m/s)
+    """
+
+    in_contact: jax.Array
+    penetration: jax.Array
+    normal_force: jax.Array
+    cone_usage: jax.Array
+    slide_speed: jax.Array
+    approach_speed: jax.Array
+    box_slip: jax.Array
+    box_forward: jax.Array
+
+
+def _box_point_velocity(data: mjx.Data, p):
+    L = LAYOUT
+    v = data.qvel[L.box_qvel:L.box_qvel + 3]
+    w = data.xmat[L.box_body] @ data.qvel[L.box_qvel + 3:L.box_qvel + 6]
+    return v + jnp.cross(w, p - data.xpos[L.box_body])
+
+
+def contact_info(model: mjx.Model, data: mjx.Data, delta=0.0) -> ContactInfo:
+    """Contact state of both bumpers and the box's sideways slip relative to motion direction delta."""
+    L = LAYOUT
+    c = _contacts(data)
+    out = []
+    for i in range(2):
+        g = L.bumper_geoms[i]
+        idx = jnp.argmax(jnp.any(c.geom == g, axis=1))
+        dist = c.dist[idx]
+        frame = c.frame[idx].reshape(3, 3)
+        n = frame[0]  # from geom1 to geom2 of the pair, as MJX orders it
+        # MJX orders a pair by geom type (sphere < box): n points from the bumper into the box.
+        f = _contact_force(model, data, idx)
+        mu = c.friction[idx, 0]
+        p = c.pos[idx]
+        a = L.robot_qvel[i]
+        w_r = data.qvel[a + 2]
+        centre = jnp.concatenate([data.qpos[L.robot_qpos[i]:L.robot_qpos[i] + 2], jnp.zeros(1, p.dtype)])
+        v_r = jnp.concatenate([data.qvel[a:a + 2], jnp.zeros(1, p.dtype)]) + jnp.cross(jnp.array([0.0, 0.0, 1.0]) * w_r, p - centre)
+        rel = v_r - _box_point_velocity(data, p)
+        t = jnp.stack([-n[1], n[0], 0.0 * n[0]])
+        t = t / jnp.maximum(jnp.linalg.norm(t), 1e-12)
+        fn = f[0]
+        ft = jnp.sqrt(f[1] ** 2 + f[2] ** 2)
+        out.append((dist <= CONTACT_DIST, jnp.maximum(-dist, 0.0), fn,
+                    jnp.where(fn > 1e-9, ft / jnp.maximum(mu * fn, 1e-12), 0.0), rel @ t, rel @ n))
+    cols = [jnp.stack(z) for z in zip(*out)]
+    pose = object_pose(data)
+    dvec = direction(pose[2] + delta)
+    evec = jnp.stack([dvec[1], -dvec[0]])
+    v = data.qvel[L.box_qvel:L.box_qvel + 2]
+    fwd = v @ dvec
+    lat = v @ evec
+    slip = jnp.where(jnp.abs(fwd) > 1e-6, lat / jnp.where(jnp.abs(fwd) > 1e-6, fwd, 1.0), 0.0)
+    return ContactInfo(*cols, box_slip=slip, box_forward=fwd)
+
+
+def floor_support(model: mjx.Model, data: mjx.Data):
+    """The box's floor contacts: positions (4, 3), normal forces (4,), active (4,) -- MJX's plane-box manifold."""
+    c = _contacts(data)
+    g = np.asarray(jax.device_get(c.geom)) if not isinstance(c.geom, jax.core.Tracer) else None
+    if g is None:
+        raise ValueError("floor_support needs concrete contact geom ids")
+    idx = np.nonzero((g[:, 0] == LAYOUT.floor_geom) & (g[:, 1] == LAYOUT.box_geom))[0]
+    fn = jnp.stack([_contact_force(model, data, int(k))[0] for k in idx])
+    return c.pos[idx], fn, c.dist[idx] < 0
+
+
+# ----------------------------------------------------------------------------
+# stepping
+# ----------------------------------------------------------------------------
+
+class StepInfo(NamedTuple):
+    """Over the n_substeps of one step call, per robot (2,) unless noted.
+
+    in_contact       in contact at every substep
+    max_penetration  m
+    max_lateral      m/s, the largest |lateral speed| of each robot (its non-holonomic slip)
+    finite           () the state stayed finite
+    """
+
+    in_contact: jax.Array
+    max_penetration: jax.Array
+    max_lateral: jax.Array
+    finite: jax.Array
+
+
+def _ctrl(model, data, speed, turn, max_accel):
+    L = LAYOUT
+    vmax, wmax = limits(model)
+    v = jnp.clip(speed, -vmax, vmax)
+    w = jnp.clip(turn, -wmax, wmax)
+    if max_accel is not None:
+        vel = robot_velocities(data)
+        dv = max_accel * model.opt.timestep
+        v = jnp.clip(v, vel[:, 0] - dv, vel[:, 0] + dv)
+    h = robot_poses(data)[:, 2] + 0.5 * w * model.opt.timestep  # mid-step heading
+    vw = v[:, None] * direction(h)  # (2, 2) world velocity along the heading
+    ctrl = jnp.zeros(model.nu, data.qpos.dtype)
+    for i in range(2):
+        a = L.robot_act[i]
+        ctrl = ctrl.at[a:a + 3].set(jnp.concatenate([vw[i], w[i:i + 1]]))
+    return ctrl
+
+
+def step(model: mjx.Model, data: mjx.Data, speed, turn, n_substeps: int, max_accel=None):
+    """Apply robot commands speed (2,) m/s and turn (2,) rad/s for n_substeps physics steps.
+
+    The commands are clipped to the model's limits (``limits``).  Each
+    substep turns them into the motors' world velocity targets along the
+    robot's current (mid-step) heading, so the servo drives the lateral
+    velocity to zero.  max_accel (m/s^2, optional) ramps the forward speed.
+    Returns (data, StepInfo).
+    """
+    speed = jnp.asarray(speed, data.qpos.dtype)
+    turn = jnp.asarray(turn, data.qpos.dtype)
+
+    def sub(d, _):
+        d = d.replace(ctrl=_ctrl(model, d, speed, turn, max_accel))
+        d = mjx.step(model, d)
+        ci = contact_info(model, d)
+        lat = jnp.abs(robot_velocities(d)[:, 1])
+        return d, (ci.in_contact, ci.penetration, lat, is_finite(d))
+
+    data, (inc, pen, lat, fin) = jax.lax.scan(sub, data, None, length=n_substeps)
+    return data, StepInfo(jnp.all(inc, 0), jnp.max(pen, 0), jnp.max(lat, 0), jnp.all(fin))
