@@ -271,7 +271,9 @@ def rollout(params: RolloutParams, settings: LoopSettings):
         v, w = object_command(g, st.rho_bar, st.alpha_bar, st.phi_bar)
         vL, vR = robot_speeds(v, w, r_bar_x[0], r_bar_x[1])
         wL, wR = robot_turn_rates(g, a_L, a_R, w, settings.feedforward)
-        speed = jnp.clip(jnp.stack([vL, vR]), -p.max_speed, p.max_speed)
+        # Saturate both speeds by one factor: their ratio sets the object's turn (27).
+        speed = jnp.stack([vL, vR])
+        speed = speed * jnp.minimum(1.0, p.max_speed / jnp.maximum(jnp.max(jnp.abs(speed)), 1e-12))
         turn = jnp.clip(jnp.stack([wL, wR]), -p.max_turn, p.max_turn)
 
         degenerate = out.status == VisionStatus.DEGENERATE
