@@ -59,6 +59,13 @@ def test_reproduce_paper_writes_its_files(tmp_path):
         assert z[k].shape == s, k
 
 
-def test_mjx_backend_is_refused_clearly(tmp_path):
-    r = pushvs("reproduce-paper", "--backend", "mjx", "--out", str(tmp_path / "o"))
-    assert r.returncode == 2 and "mjx" in r.stderr and "Traceback" not in r.stderr
+def test_mjx_backend_writes_the_same_files(tmp_path):
+    out = tmp_path / "mjx"
+    r = pushvs("reproduce-paper", "--backend", "mjx", "--out", str(out), "--set", "run.horizon_s=2")
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((out / "summary.json").read_text())
+    assert doc["backend"] == "mjx" and len(doc["cases"]) == 3
+    z = np.load(out / "trajectories.npz")
+    assert z["object_pose"].shape[0] == 3 and z["robot_pose"].shape[2:] == (2, 3)
+    for name in ["fig6_paths", "fig7_speeds", "fig8_states", "camera_view"]:
+        assert (out / f"{name}.png").exists()

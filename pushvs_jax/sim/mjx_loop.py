@@ -31,6 +31,7 @@ SLIDE_RATIO = 0.3  # |lateral| / forward speed of the box beyond which it no lon
 SLIDE_MIN_SPEED = 0.02  # m/s: below this forward speed the ratio is not meaningful
 PENETRATION_TOL = 0.02  # m
 CONTACT_GAP = 0.005  # m: a robot's bumper farther than this from the box is out of contact
+QUASI_STATIC_SPEED = 0.5  # m/s: the robots' speed cap on this plant (inertia stays negligible)
 MAX_ACCEL = 0.5  # m/s^2: the robots ramp their speed (quasi-static pushing, no impacts)
 
 
@@ -43,7 +44,7 @@ def base_mj_model():
 def mjx_plant(p, settings, start, delta, pp_true, faces) -> loop.Plant:
     mj = base_mj_model()
     model = M.with_params(M.put_model(mj), mu_f=p.mu_f, mu_c=p.mu_c, box_size=p.box, box_mass=p.mass,
-                          max_speed=p.max_speed, max_turn=p.max_turn)
+                          max_speed=jnp.minimum(p.max_speed, QUASI_STATIC_SPEED), max_turn=p.max_turn)
     n_phys = max(1, int(round(settings.camera_dt / float(mj.opt.timestep))))
     data0 = M.init_state(model, start, delta, pp_true.r, settings.robot_radius, p.box)
 
