@@ -51,6 +51,9 @@ __all__ = [
     "with_params",
     "MjxState",
     "init_state",
+    "initial_qpos",
+    "data_at",
+    "place_robots",
     "step",
     "StepInfo",
     "ContactInfo",
@@ -59,6 +62,11 @@ __all__ = [
     "robot_velocities",
     "contact_info",
     "floor_support",
+    "FloorSupport",
+    "floor_friction",
+    "friction_eps",
+    "mu_floor",
+    "physics_step",
     "box_tilt",
     "tipped",
     "is_finite",
@@ -67,7 +75,11 @@ __all__ = [
 
 XML_PATH = Path(__file__).parent / "xmls" / "push_scene.xml"
 
+GRAVITY = 9.81
+DEFAULT_MAX_ACCEL = 1.0  # m/s^2: robots' forward-speed ramp in step (quasi-static: << mu_f g)
+FRICTION_EPS_FACTOR = 2.0  # floor friction regularized below eps = FACTOR * mu_f * g * dt (explicit-Euler stable)
 TIP_THRESHOLD = float(np.deg2rad(10.0))  # rad: box tilt beyond which it counts as tipped
+INIT_SINK = 1.33e-5  # m: the box starts at its rest penetration of the floor (XML solref/solimp; any mass)
 CONTACT_DIST = 1e-4  # m: a bumper within this distance of the box (or penetrating) is in contact
 
 
@@ -87,6 +99,7 @@ class Layout:
     robot_qpos: tuple[int, int] = (7, 10)  # 3 each: x, y, heading
     robot_qvel: tuple[int, int] = (6, 9)
     robot_act: tuple[int, int] = (0, 3)  # 3 each: vx, vy (world), omega
+    floor_contacts: tuple[int, ...] = (0, 1, 2, 3)  # MJX contact slots of the floor pair (plane-box: 4)
 
 
 LAYOUT = Layout()
@@ -115,7 +128,6 @@ def _check_layout(m: mujoco.MjModel) -> None:
 # ----------------------------------------------------------------------------
 
 _CONES = {"elliptic": mujoco.mjtCone.mjCONE_ELLIPTIC, "pyramidal": mujoco.mjtCone.mjCONE_PYRAMIDAL}
-_INTEGRATORS = {"euler": mujoco.mjtIntegrator.mjINT_EULER, "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST}
 
 
 def load_model(
@@ -124,8 +136,6 @@ def load_model(
     iterations: int | None = None,
     ls_iterations: int | None = None,
     cone: str | None = None,
-    impratio: float | None = None,
-    integrator: str | None = None,
     mu_f: float | None = None,
     mu_c: float | None = None,
     box_size=None,
@@ -139,14 +149,18 @@ def load_model(
     robot_mass: float | None = None,
     servo_gain: float | None = None,
     turn_gain: float | None = None,
-    contact_solref=None,
+    bumper_solref=None,
+    floor_solref=None,
 ) -> mujoco.MjModel:
     """The scene as a compiled MjModel; every keyword overrides the XML's value (None: keep it).
 
     robot_radius: distance from a robot's centre to the front of its bumper
-    (the ideal plant's ``radius``); servo_gain (N s/m) and turn_gain (N m s/rad)
-    set both the motor gain and the joint damping of the velocity servos;
-    box_damping (N s/m, N m s) is damping on the box's free joint (0 in the XML).
+    (the ideal plant's ``radius``); servo_gain B (N s/m) and turn_gain (N m s/rad)
+    are the velocity servos' gains (force B (ctrl - qvel)); keep dt B / mass <= 1
+    (1: deadbeat; above 2 the explicit servo is unstable);
+    box_damping (N s/m, N m s) is damping on all six dofs of the box's free
+    joint (0 in the XML).  cone="elliptic" makes the floor pair condim 3 with
+    a negligible friction (MJX has no condim-1 contact with elliptic cones).
     """
     spec = mujoco.MjSpec.from_file(str(XML_PATH))
     o = spec.option
@@ -158,16 +172,14 @@ def load_model(
         o.ls_iterations = ls_iterations
     if cone is not None:
         o.cone = _CONES[cone]
-    if impratio is not None:
-        o.impratio = impratio
-    if integrator is not None:
-        o.integrator = _INTEGRATORS[integrator]
+        if cone == "elliptic":
+            spec.pair("floor_box").condim = 3
+    g = spec.geom("box_geom")
     if mu_f is not None:
-        spec.pair("floor_box").friction[:2] = mu_f
+        g.friction[0] = mu_f
     if mu_c is not None:
         for i in range(2):
             spec.pair(f"bumper{i}_box").friction[:2] = mu_c
-    g = spec.geom("box_geom")
     if box_size is not None:
         size = np.asarray(box_size, float)
         g.size = 0.5 * size
@@ -175,11 +187,12 @@ def load_model(
     if box_mass is not None:
         g.mass = box_mass
     if box_damping is not None:
-        spec.joint("box_free").damping = box_damping
-    if contact_solref is not None:
-        for p in spec.pairs:
-            p.solref = list(contact_solref)
+        spec.joint("box_free").damping[0] = box_damping
+    if floor_solref is not None:
+        spec.pair("floor_box").solref = list(floor_solref)
     for i in range(2):
+        if bumper_solref is not None:
+            spec.pair(f"bumper{i}_box").solref = list(bumper_solref)
         bump = spec.geom(f"robot{i}_bumper")
         rb = float(bump.size[0]) if bumper_radius is None else bumper_radius
         nose = float(bump.pos[1] + bump.size[0]) if robot_radius is None else robot_radius
@@ -188,11 +201,12 @@ def load_model(
         bump.pos = [0.0, nose - rb, z]
         if robot_mass is not None:
             spec.body(f"robot{i}").mass = robot_mass
-        for ax, gain, lim in (("x", servo_gain, max_speed), ("y", servo_gain, max_speed), ("h", turn_gain, max_turn)):
-            act = spec.actuator(f"robot{i}_" + {"x": "vx", "y": "vy", "h": "w"}[ax])
+        for ax, act_name, gain, lim in (("x", "vx", servo_gain, max_speed), ("y", "vy", servo_gain, max_speed),
+                                        ("h", "w", turn_gain, max_turn)):
+            act = spec.actuator(f"robot{i}_{act_name}")
             if gain is not None:
-                spec.joint(f"robot{i}_{ax}").damping = gain
                 act.gainprm[0] = gain
+                act.biasprm[2] = -gain
             if lim is not None:
                 act.ctrlrange = [-lim, lim]
     m = spec.compile()
@@ -209,13 +223,10 @@ def _box_fields(model: mjx.Model, mu_f, mu_c, box_size, box_mass, max_speed, max
     """The model fields one rollout's parameters set (None: leave the field as it is)."""
     L = LAYOUT
     out = {}
-    if mu_f is not None or mu_c is not None:
-        pf = model.pair_friction
-        if mu_f is not None:
-            pf = pf.at[L.floor_pair, :2].set(mu_f)
-        if mu_c is not None:
-            pf = pf.at[np.array(L.bumper_pairs), :2].set(mu_c)
-        out["pair_friction"] = pf
+    if mu_f is not None:
+        out["geom_friction"] = model.geom_friction.at[L.box_geom, 0].set(mu_f)
+    if mu_c is not None:
+        out["pair_friction"] = model.pair_friction.at[np.array(L.bumper_pairs), :2].set(mu_c)
     if box_size is not None:
         half = 0.5 * jnp.asarray(box_size, model.geom_size.dtype)
         out["geom_size"] = model.geom_size.at[L.box_geom].set(half)
@@ -308,19 +319,8 @@ def _nose(model: mjx.Model):
     return model.geom_size[g, 0], model.geom_pos[g, 1]
 
 
-def init_state(model: mjx.Model, object_pose, delta, r_contacts, robot_radius=None, box_size=None, gap=0.0) -> mjx.Data:
-    """Data with the box at ``object_pose`` (x, y, theta) and both robots touching it.
-
-    r_contacts: (2, 2) contact points in the motion frame of ``delta`` (x right
-    of d, y along d), left robot first; each on the box boundary.  Both robots
-    face the motion direction (heading theta + delta).  Each bumper sphere
-    touches the box at its contact point (centre ``bumper_radius`` out along
-    the face's outward normal, plus ``gap``), and the robot's centre is the
-    bumper centre minus (robot_radius - bumper_radius) along the heading, so
-    for a push along the face normal the robot's centre is robot_radius behind
-    its contact, as in ``ideal.robot_poses``.  robot_radius / box_size None:
-    the model's.  Runs ``mjx.forward`` once.
-    """
+def initial_qpos(model: mjx.Model, object_pose, delta, r_contacts, robot_radius=None, box_size=None, gap=0.0):
+    """The qpos of ``init_state`` (box at object_pose, both robots touching it), without running physics."""
     L = LAYOUT
     dt_ = model.geom_size.dtype
     pose = jnp.asarray(object_pose, dt_)
@@ -345,13 +345,45 @@ def init_state(model: mjx.Model, object_pose, delta, r_contacts, robot_radius=No
     centre = sphere - off * direction(heading)
     qpos = jnp.zeros(model.nq, dt_)
     quat = jnp.stack([jnp.cos(pose[2] / 2), 0.0 * pose[2], 0.0 * pose[2], jnp.sin(pose[2] / 2)])
-    qpos = qpos.at[L.box_qpos:L.box_qpos + 7].set(jnp.concatenate([pose[:2], half[2:3], quat]))
+    qpos = qpos.at[L.box_qpos:L.box_qpos + 7].set(jnp.concatenate([pose[:2], half[2:3] - INIT_SINK, quat]))
     for i in range(2):
         a = L.robot_qpos[i]
         qpos = qpos.at[a:a + 3].set(jnp.concatenate([centre[i], heading[i:i + 1]]))
-    data = mjx.make_data(model)
-    data = data.replace(qpos=qpos)
-    return mjx.forward(model, data)
+    return qpos
+
+
+def data_at(model: mjx.Model, qpos) -> mjx.Data:
+    """Fresh data at qpos, at rest, after one ``mjx.forward``."""
+    return mjx.forward(model, mjx.make_data(model).replace(qpos=jnp.asarray(qpos)))
+
+
+def init_state(model: mjx.Model, object_pose, delta, r_contacts, robot_radius=None, box_size=None, gap=0.0) -> mjx.Data:
+    """Data with the box at ``object_pose`` (x, y, theta) and both robots touching it.
+
+    r_contacts: (2, 2) contact points in the motion frame of ``delta`` (x right
+    of d, y along d), left robot first; each on the box boundary.  Both robots
+    face the motion direction (heading theta + delta).  Each bumper sphere
+    touches the box at its contact point (centre ``bumper_radius`` out along
+    the face's outward normal, plus ``gap``), and the robot's centre is the
+    bumper centre minus (robot_radius - bumper_radius) along the heading, so
+    for a push along the face normal the robot's centre is robot_radius behind
+    its contact, as in ``ideal.robot_poses`` (off the normal by an angle e it
+    differs from that by 2 bumper_radius sin(e / 2)).  The box sits at its
+    rest penetration of the floor.  robot_radius / box_size None: the model's.
+    Runs ``mjx.forward`` once.
+    """
+    return data_at(model, initial_qpos(model, object_pose, delta, r_contacts, robot_radius, box_size, gap))
+
+
+def place_robots(model: mjx.Model, data: mjx.Data, robot_xyh) -> mjx.Data:
+    """Data with the robots moved to world poses robot_xyh (2, 3) (x, y, heading), at rest; runs mjx.forward."""
+    q = data.qpos
+    v = data.qvel
+    for i in range(2):
+        a, b = LAYOUT.robot_qpos[i], LAYOUT.robot_qvel[i]
+        q = q.at[a:a + 3].set(jnp.asarray(robot_xyh[i], q.dtype))
+        v = v.at[b:b + 3].set(0.0)
+    return mjx.forward(model, data.replace(qpos=q, qvel=v))
 
 
 # ----------------------------------------------------------------------------
@@ -401,15 +433,17 @@ def _contacts(data: mjx.Data):
     return data._impl.contact  # MJX (impl="jax") keeps the contact arrays here
 
 
-def _contact_force(model: mjx.Model, data: mjx.Data, idx):
-    """(normal, tangent1, tangent2) force of contact idx in its contact frame."""
+def _contact_force(model: mjx.Model, data: mjx.Data, idx, dim: int = 3):
+    """(normal, tangent1, tangent2) force of contact idx (a condim-``dim`` contact) in its contact frame."""
     c = _contacts(data)
     adr = jnp.asarray(c.efc_address)[idx]
     f = data._impl.efc_force
+    if dim == 1:
+        return jnp.stack([f[adr], 0.0 * f[adr], 0.0 * f[adr]])
     if model.opt.cone == mjx.ConeType.ELLIPTIC:
         return jnp.stack([f[adr], f[adr + 1], f[adr + 2]])
     mu = c.friction[idx, :2]
-    e = jnp.stack([f[adr + k] for k in range(4)])  # pyramid edges (+t1, -t1, +t2, -t2)
+    e = jnp.stack([f[adr + k] for k in range(4)])  # pyramid edges n+mu t1, n-mu t1, n+mu t2, n-mu t2
     return jnp.stack([jnp.sum(e), mu[0] * (e[0] - e[1]), mu[1] * (e[2] - e[3])])
 
 
@@ -421,7 +455,7 @@ class ContactInfo(NamedTuple):
     normal_force   N, the bumper's push on the box
     cone_usage     |friction force| / (mu_c normal force): 1 on the cone's boundary
     slide_speed    m/s, bumper's velocity relative to the box's material point under it, along the face
-                   (horizontal, positive to the left looking from the robot at the face)
+                   (horizontal; positive = to the left seen from the robot looking at the face)
     approach_speed m/s, the same relative velocity along the contact normal (into the box > 0)
     box_slip       () box's lateral speed over its forward speed, in the motion frame of delta
     box_forward    () box's speed along its motion direction (m/s)
@@ -440,56 +474,100 @@ class ContactInfo(NamedTuple):
 def _box_point_velocity(data: mjx.Data, p):
     L = LAYOUT
     v = data.qvel[L.box_qvel:L.box_qvel + 3]
-    w = data.xmat[L.box_body] @ data.qvel[L.box_qvel + 3:L.box_qvel + 6]
-    return v + jnp.cross(w, p - data.xpos[L.box_body])
+    w = data.xmat[L.box_body] @ data.qvel[L.box_qvel + 3:L.box_qvel + 6]  # free-joint angular velocity is body-frame
+    return v + jnp.cross(w, p - data.xipos[L.box_body])
+
+
+def _bumper_index(data: mjx.Data, i: int):
+    c = _contacts(data)
+    return jnp.argmax(jnp.any(c.geom == LAYOUT.bumper_geoms[i], axis=1))
 
 
 def contact_info(model: mjx.Model, data: mjx.Data, delta=0.0) -> ContactInfo:
     """Contact state of both bumpers and the box's sideways slip relative to motion direction delta."""
     L = LAYOUT
     c = _contacts(data)
+    z = jnp.array([0.0, 0.0, 1.0], data.qpos.dtype)
     out = []
     for i in range(2):
-        g = L.bumper_geoms[i]
-        idx = jnp.argmax(jnp.any(c.geom == g, axis=1))
+        idx = _bumper_index(data, i)
         dist = c.dist[idx]
-        frame = c.frame[idx].reshape(3, 3)
-        n = frame[0]  # from geom1 to geom2 of the pair, as MJX orders it
-        # MJX orders a pair by geom type (sphere < box): n points from the bumper into the box.
+        n = c.frame[idx].reshape(3, 3)[0]  # MJX orders the pair sphere, box: n points from the bumper into the box
         f = _contact_force(model, data, idx)
         mu = c.friction[idx, 0]
         p = c.pos[idx]
         a = L.robot_qvel[i]
-        w_r = data.qvel[a + 2]
         centre = jnp.concatenate([data.qpos[L.robot_qpos[i]:L.robot_qpos[i] + 2], jnp.zeros(1, p.dtype)])
-        v_r = jnp.concatenate([data.qvel[a:a + 2], jnp.zeros(1, p.dtype)]) + jnp.cross(jnp.array([0.0, 0.0, 1.0]) * w_r, p - centre)
+        v_r = jnp.concatenate([data.qvel[a:a + 2], jnp.zeros(1, p.dtype)]) + jnp.cross(z * data.qvel[a + 2], p - centre)
         rel = v_r - _box_point_velocity(data, p)
-        t = jnp.stack([-n[1], n[0], 0.0 * n[0]])
+        t = jnp.cross(z, n)  # horizontal, in the face: to the left of n
         t = t / jnp.maximum(jnp.linalg.norm(t), 1e-12)
         fn = f[0]
         ft = jnp.sqrt(f[1] ** 2 + f[2] ** 2)
-        out.append((dist <= CONTACT_DIST, jnp.maximum(-dist, 0.0), fn,
-                    jnp.where(fn > 1e-9, ft / jnp.maximum(mu * fn, 1e-12), 0.0), rel @ t, rel @ n))
-    cols = [jnp.stack(z) for z in zip(*out)]
+        usage = jnp.where(fn > 1e-9, ft / jnp.maximum(mu * fn, 1e-12), 0.0)
+        out.append((dist <= CONTACT_DIST, jnp.maximum(-dist, 0.0), fn, usage, rel @ t, rel @ n))
+    cols = [jnp.stack(col) for col in zip(*out)]
     pose = object_pose(data)
     dvec = direction(pose[2] + delta)
     evec = jnp.stack([dvec[1], -dvec[0]])
     v = data.qvel[L.box_qvel:L.box_qvel + 2]
     fwd = v @ dvec
-    lat = v @ evec
-    slip = jnp.where(jnp.abs(fwd) > 1e-6, lat / jnp.where(jnp.abs(fwd) > 1e-6, fwd, 1.0), 0.0)
+    ok = jnp.abs(fwd) > 1e-6
+    slip = jnp.where(ok, (v @ evec) / jnp.where(ok, fwd, 1.0), 0.0)
     return ContactInfo(*cols, box_slip=slip, box_forward=fwd)
 
 
-def floor_support(model: mjx.Model, data: mjx.Data):
-    """The box's floor contacts: positions (4, 3), normal forces (4,), active (4,) -- MJX's plane-box manifold."""
+class FloorSupport(NamedTuple):
+    """The box's floor contacts (MJX's plane-box manifold, up to 4): positions (K, 3), normal forces (K,), active (K,)."""
+
+    pos: jax.Array
+    normal_force: jax.Array
+    active: jax.Array
+
+
+def floor_support(model: mjx.Model, data: mjx.Data) -> FloorSupport:
+    """MJX's floor support of the box (contacts of the floor pair; inactive ones carry no force)."""
     c = _contacts(data)
-    g = np.asarray(jax.device_get(c.geom)) if not isinstance(c.geom, jax.core.Tracer) else None
-    if g is None:
-        raise ValueError("floor_support needs concrete contact geom ids")
-    idx = np.nonzero((g[:, 0] == LAYOUT.floor_geom) & (g[:, 1] == LAYOUT.box_geom))[0]
-    fn = jnp.stack([_contact_force(model, data, int(k))[0] for k in idx])
-    return c.pos[idx], fn, c.dist[idx] < 0
+    k = np.asarray(LAYOUT.floor_contacts)
+    dim = 1 if model.opt.cone != mjx.ConeType.ELLIPTIC else 3
+    adr = jnp.asarray(c.efc_address)[k]
+    fn = data._impl.efc_force[adr]
+    del dim
+    active = c.dist[k] < 0
+    return FloorSupport(c.pos[k], jnp.where(active, fn, 0.0), active)
+
+
+def mu_floor(model: mjx.Model):
+    """The box-floor Coulomb coefficient (stored in the box geom's friction[0])."""
+    return model.geom_friction[LAYOUT.box_geom, 0]
+
+
+def friction_eps(model: mjx.Model):
+    """Slip speed (m/s) below which the floor friction is regularized (viscous)."""
+    return FRICTION_EPS_FACTOR * mu_floor(model) * GRAVITY * model.opt.timestep
+
+
+def floor_friction(model: mjx.Model, data: mjx.Data):
+    """(6,) force and torque on the box (world frame, at its centre of mass) from Coulomb floor friction.
+
+    At each of MJX's support points, friction -mu_f N_i v_i / sqrt(|v_i|^2 + eps^2), with v_i the
+    horizontal velocity of the box's material point there and N_i MJX's normal force from the
+    latest solve.  eps = FRICTION_EPS_FACTOR mu_f g dt keeps explicit Euler stable for the yaw mode
+    (whose friction rate is 3 mu_f g / eps for any rectangle on its 4 corners).
+    """
+    sup = floor_support(model, data)
+    mu = mu_floor(model)
+    eps = friction_eps(model)
+    com = data.xipos[LAYOUT.box_body]
+
+    def one(p, n):
+        v = _box_point_velocity(data, p)
+        v = v.at[2].set(0.0)
+        f = -mu * n * v / jnp.sqrt(v @ v + eps * eps)
+        return f, jnp.cross(p - com, f)
+
+    f, tq = jax.vmap(one)(sup.pos, sup.normal_force)
+    return jnp.concatenate([jnp.sum(f, 0), jnp.sum(tq, 0)])
 
 
 # ----------------------------------------------------------------------------
@@ -511,16 +589,27 @@ class StepInfo(NamedTuple):
     finite: jax.Array
 
 
+def _forward_targets(data):
+    """(2,) the robots' current forward-speed targets: the last ctrl along each heading."""
+    h = robot_poses(data)[:, 2]
+    return jnp.stack([data.ctrl[a:a + 2] @ direction(h[i]) for i, a in enumerate(LAYOUT.robot_act)])
+
+
 def _ctrl(model, data, speed, turn, max_accel):
     L = LAYOUT
     vmax, wmax = limits(model)
     v = jnp.clip(speed, -vmax, vmax)
     w = jnp.clip(turn, -wmax, wmax)
     if max_accel is not None:
-        vel = robot_velocities(data)
+        prev = _forward_targets(data)
         dv = max_accel * model.opt.timestep
-        v = jnp.clip(v, vel[:, 0] - dv, vel[:, 0] + dv)
-    h = robot_poses(data)[:, 2] + 0.5 * w * model.opt.timestep  # mid-step heading
+        v = jnp.clip(v, prev - dv, prev + dv)
+    # Heading lead: the explicit servo makes the velocity follow its target as
+    # v+ = v + beta (target - v), beta = dt B / M (1 here: deadbeat); a target turning at
+    # w then lags by w M / B.  Aiming the target that far ahead cancels the lag.
+    mass = model.body_mass[L.robot_bodies[0]]
+    gain = model.actuator_gainprm[L.robot_act[0], 0]
+    h = robot_poses(data)[:, 2] + w * (mass / gain)
     vw = v[:, None] * direction(h)  # (2, 2) world velocity along the heading
     ctrl = jnp.zeros(model.nu, data.qpos.dtype)
     for i in range(2):
@@ -529,24 +618,43 @@ def _ctrl(model, data, speed, turn, max_accel):
     return ctrl
 
 
-def step(model: mjx.Model, data: mjx.Data, speed, turn, n_substeps: int, max_accel=None):
+def physics_step(model: mjx.Model, data: mjx.Data, speed, turn, max_accel=None) -> mjx.Data:
+    """One physics step: robot commands to motor targets, floor friction, ``mjx.step``."""
+    data = data.replace(ctrl=_ctrl(model, data, speed, turn, max_accel),
+                        xfrc_applied=data.xfrc_applied.at[LAYOUT.box_body].set(floor_friction(model, data)))
+    return mjx.step(model, data)
+
+
+def step(model: mjx.Model, data: mjx.Data, speed, turn, n_substeps: int, max_accel=DEFAULT_MAX_ACCEL):
     """Apply robot commands speed (2,) m/s and turn (2,) rad/s for n_substeps physics steps.
 
-    The commands are clipped to the model's limits (``limits``).  Each
-    substep turns them into the motors' world velocity targets along the
-    robot's current (mid-step) heading, so the servo drives the lateral
-    velocity to zero.  max_accel (m/s^2, optional) ramps the forward speed.
-    Returns (data, StepInfo).
+    The commands are clipped to the model's limits (``limits``).  The forward
+    speed target moves linearly over the substeps from its previous value to
+    the command (a first-order hold), by at most max_accel (m/s^2; None: no
+    limit, the command applies at once): a step in the command is no impact,
+    and the pushed box sees a smooth acceleration.  Each substep turns the
+    targets into the motors' world velocity targets along the robot's heading
+    (with the servo-lag lead of ``_ctrl``), so the servo drives the lateral
+    velocity to zero.  Returns (data, StepInfo).
     """
     speed = jnp.asarray(speed, data.qpos.dtype)
     turn = jnp.asarray(turn, data.qpos.dtype)
+    vmax, _ = limits(model)
+    speed = jnp.clip(speed, -vmax, vmax)
+    if max_accel is None:
+        targets = jnp.broadcast_to(speed, (n_substeps, 2))
+    else:
+        prev = _forward_targets(data)
+        span = max_accel * model.opt.timestep * n_substeps
+        dv = jnp.clip(speed - prev, -span, span)
+        frac = (jnp.arange(n_substeps, dtype=speed.dtype) + 1) / n_substeps
+        targets = prev + frac[:, None] * dv
 
-    def sub(d, _):
-        d = d.replace(ctrl=_ctrl(model, d, speed, turn, max_accel))
-        d = mjx.step(model, d)
+    def sub(d, v):
+        d = physics_step(model, d, v, turn)
         ci = contact_info(model, d)
         lat = jnp.abs(robot_velocities(d)[:, 1])
         return d, (ci.in_contact, ci.penetration, lat, is_finite(d))
 
-    data, (inc, pen, lat, fin) = jax.lax.scan(sub, data, None, length=n_substeps)
+    data, (inc, pen, lat, fin) = jax.lax.scan(sub, data, targets)
     return data, StepInfo(jnp.all(inc, 0), jnp.max(pen, 0), jnp.max(lat, 0), jnp.all(fin))
