@@ -1,7 +1,7 @@
 """The MJX plant: scene, randomization, non-holonomic robots, quasi-static pushing against
 limit-surface models and the ideal plant, friction-cone sliding, one compilation per batch.
 
-One batch of ten short rollouts (1.5 s of physics each) is compiled and run once for the
+One batch of twelve short rollouts (1.5 s of physics each) is compiled and run once for the
 module; the tests read their scenario's rows.  Bounds are stated next to each check and in
 docs/mjx_plant.md.
 """

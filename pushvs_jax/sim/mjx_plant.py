@@ -16,12 +16,19 @@ API
 ``put_model(m) -> mjx.Model``                   on the device, impl="jax"
 ``randomize(model, mu_f, mu_c, box_size, box_mass, max_speed, max_turn)``
                                                 -> (batched model, in_axes)
-``with_params(model, ...)``                     one rollout's model
+``with_params(model, ...)``                     one rollout's model; ``limits(model)``
 ``init_state(model, object_pose, delta, r_contacts, robot_radius, box_size)``
                                                 -> mjx.Data, robots touching the box
-``step(model, data, speed, turn, n_substeps)``  -> (data, StepInfo)
-readouts: ``object_pose``, ``robot_poses``, ``contact_info``, ``box_tilt``,
-``tipped``, ``is_finite``, ``floor_support``.
+                                                (``initial_qpos`` + ``data_at``; ``place_robots``)
+``step(model, data, speed, turn, n_substeps)``  -> (data, StepInfo); ``physics_step`` is one substep
+readouts: ``object_pose``, ``robot_poses``, ``robot_velocities``, ``contact_info``,
+``floor_support``, ``box_tilt``, ``tipped``, ``is_finite``; ``floor_friction``,
+``friction_eps``, ``mu_floor``.  ``MjxState`` (data, delta) is what a loop carries.
+
+The floor's Coulomb friction is applied here (``floor_friction``), at MJX's own
+plane-box support points with MJX's normal forces: MuJoCo's frictional contacts
+make a sliding box hop (docs/mjx_plant.md).  Benchmark:
+``python -m pushvs_jax.sim.mjx_plant [--batch 1 64] [--cone elliptic] [--x64]``.
 
 Everything is a pure function of arrays: jit and vmap it (the batched model
 with its ``in_axes``).
@@ -75,11 +82,11 @@ __all__ = [
 
 XML_PATH = Path(__file__).parent / "xmls" / "push_scene.xml"
 
-GRAVITY = 9.81
 DEFAULT_MAX_ACCEL = 1.0  # m/s^2: robots' forward-speed ramp in step (quasi-static: << mu_f g)
 FRICTION_EPS_FACTOR = 2.0  # floor friction regularized below eps = FACTOR * mu_f * g * dt (explicit-Euler stable)
 TIP_THRESHOLD = float(np.deg2rad(10.0))  # rad: box tilt beyond which it counts as tipped
 INIT_SINK = 1.33e-5  # m: the box starts at its rest penetration of the floor (XML solref/solimp; any mass)
+ELLIPTIC_FLOOR_MU = 1e-3  # MuJoCo friction of the (support-only) floor pair when cone="elliptic"
 CONTACT_DIST = 1e-4  # m: a bumper within this distance of the box (or penetrating) is in contact
 
 
@@ -160,7 +167,8 @@ def load_model(
     (1: deadbeat; above 2 the explicit servo is unstable);
     box_damping (N s/m, N m s) is damping on all six dofs of the box's free
     joint (0 in the XML).  cone="elliptic" makes the floor pair condim 3 with
-    a negligible friction (MJX has no condim-1 contact with elliptic cones).
+    the small friction ELLIPTIC_FLOOR_MU (MJX has no condim-1 contact with
+    elliptic cones); the floor's Coulomb friction is mjx_plant's either way.
     """
     spec = mujoco.MjSpec.from_file(str(XML_PATH))
     o = spec.option
@@ -173,7 +181,12 @@ def load_model(
     if cone is not None:
         o.cone = _CONES[cone]
         if cone == "elliptic":
-            spec.pair("floor_box").condim = 3
+            # MJX has no condim-1 contact under elliptic cones; a small friction keeps the
+            # elliptic cone well conditioned (1e-9 blows the solver up) and its sliding
+            # effects negligible.
+            floor = spec.pair("floor_box")
+            floor.condim = 3
+            floor.friction[:2] = ELLIPTIC_FLOOR_MU
     g = spec.geom("box_geom")
     if mu_f is not None:
         g.friction[0] = mu_f
@@ -433,13 +446,11 @@ def _contacts(data: mjx.Data):
     return data._impl.contact  # MJX (impl="jax") keeps the contact arrays here
 
 
-def _contact_force(model: mjx.Model, data: mjx.Data, idx, dim: int = 3):
-    """(normal, tangent1, tangent2) force of contact idx (a condim-``dim`` contact) in its contact frame."""
+def _contact_force(model: mjx.Model, data: mjx.Data, idx):
+    """(normal, tangent1, tangent2) force of the condim-3 contact idx in its contact frame."""
     c = _contacts(data)
     adr = jnp.asarray(c.efc_address)[idx]
     f = data._impl.efc_force
-    if dim == 1:
-        return jnp.stack([f[adr], 0.0 * f[adr], 0.0 * f[adr]])
     if model.opt.cone == mjx.ConeType.ELLIPTIC:
         return jnp.stack([f[adr], f[adr + 1], f[adr + 2]])
     mu = c.friction[idx, :2]
@@ -492,7 +503,7 @@ def contact_info(model: mjx.Model, data: mjx.Data, delta=0.0) -> ContactInfo:
     for i in range(2):
         idx = _bumper_index(data, i)
         dist = c.dist[idx]
-        n = c.frame[idx].reshape(3, 3)[0]  # MJX orders the pair sphere, box: n points from the bumper into the box
+        n = c.frame[idx].reshape(3, 3)[0]  # MJX orders the pair (sphere, box): n points into the box
         f = _contact_force(model, data, idx)
         mu = c.friction[idx, 0]
         p = c.pos[idx]
@@ -529,10 +540,8 @@ def floor_support(model: mjx.Model, data: mjx.Data) -> FloorSupport:
     """MJX's floor support of the box (contacts of the floor pair; inactive ones carry no force)."""
     c = _contacts(data)
     k = np.asarray(LAYOUT.floor_contacts)
-    dim = 1 if model.opt.cone != mjx.ConeType.ELLIPTIC else 3
     adr = jnp.asarray(c.efc_address)[k]
-    fn = data._impl.efc_force[adr]
-    del dim
+    fn = data._impl.efc_force[adr]  # the normal row comes first (pyramidal condim 1, or elliptic)
     active = c.dist[k] < 0
     return FloorSupport(c.pos[k], jnp.where(active, fn, 0.0), active)
 
@@ -544,7 +553,8 @@ def mu_floor(model: mjx.Model):
 
 def friction_eps(model: mjx.Model):
     """Slip speed (m/s) below which the floor friction is regularized (viscous)."""
-    return FRICTION_EPS_FACTOR * mu_floor(model) * GRAVITY * model.opt.timestep
+    g = -model.opt.gravity[2]
+    return FRICTION_EPS_FACTOR * mu_floor(model) * g * model.opt.timestep
 
 
 def floor_friction(model: mjx.Model, data: mjx.Data):
@@ -578,12 +588,14 @@ class StepInfo(NamedTuple):
     """Over the n_substeps of one step call, per robot (2,) unless noted.
 
     in_contact       in contact at every substep
+    contact_frac     fraction of the substeps in contact (a sliding bumper flickers: docs/mjx_plant.md)
     max_penetration  m
     max_lateral      m/s, the largest |lateral speed| of each robot (its non-holonomic slip)
     finite           () the state stayed finite
     """
 
     in_contact: jax.Array
+    contact_frac: jax.Array
     max_penetration: jax.Array
     max_lateral: jax.Array
     finite: jax.Array
@@ -657,4 +669,55 @@ def step(model: mjx.Model, data: mjx.Data, speed, turn, n_substeps: int, max_acc
         return d, (ci.in_contact, ci.penetration, lat, is_finite(d))
 
     data, (inc, pen, lat, fin) = jax.lax.scan(sub, data, targets)
-    return data, StepInfo(jnp.all(inc, 0), jnp.max(pen, 0), jnp.max(lat, 0), jnp.all(fin))
+    return data, StepInfo(jnp.all(inc, 0), jnp.mean(inc.astype(pen.dtype), 0), jnp.max(pen, 0), jnp.max(lat, 0),
+                          jnp.all(fin))
+
+
+# ----------------------------------------------------------------------------
+# benchmark: python -m pushvs_jax.sim.mjx_plant [--batch 1 64] [--cone elliptic] ...
+# ----------------------------------------------------------------------------
+
+def _bench(batches=(1, 64), n_substeps=10, calls=20, **load_kw):
+    """Wall time per physics step of a symmetric push (after compilation), per batch size."""
+    import time
+
+    mx = put_model(load_model(**load_kw))
+    r = jnp.array([[-0.25, -0.4], [0.25, -0.4]], mx.geom_size.dtype)
+    rows = []
+    for b in batches:
+        mb, ax = randomize(mx, jnp.full(b, 0.5), jnp.full(b, 0.6), jnp.array([1.0, 0.8, 0.5]), jnp.full(b, 10.0),
+                           jnp.full(b, 0.5), jnp.full(b, 1.5))
+        init = jax.jit(jax.vmap(lambda m: init_state(m, jnp.zeros(3), 0.0, r), in_axes=(ax,)))
+        f = jax.jit(jax.vmap(lambda m, d, v: step(m, d, v, jnp.zeros(2), n_substeps), in_axes=(ax, 0, None)))
+        d = init(mb)
+        t0 = time.perf_counter()
+        d, _ = f(mb, d, jnp.full(2, 0.2))
+        jax.block_until_ready(d)
+        compile_s = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        for _ in range(calls):
+            d, _ = f(mb, d, jnp.full(2, 0.2))
+        jax.block_until_ready(d)
+        dt = (time.perf_counter() - t0) / (calls * n_substeps)
+        rows.append((b, compile_s, dt * 1e3, dt * 1e6 / b, b / dt))
+    return rows
+
+
+if __name__ == "__main__":
+    import argparse
+
+    ap = argparse.ArgumentParser(description="CPU/GPU step time of the MJX plant")
+    ap.add_argument("--batch", type=int, nargs="+", default=[1, 64])
+    ap.add_argument("--cone", choices=list(_CONES), default=None)
+    ap.add_argument("--iterations", type=int, default=None)
+    ap.add_argument("--ls-iterations", type=int, default=None)
+    ap.add_argument("--timestep", type=float, default=None)
+    ap.add_argument("--x64", action="store_true", help="float64 (the test suite's setting)")
+    a = ap.parse_args()
+    if a.x64:
+        jax.config.update("jax_enable_x64", True)
+    kw = dict(cone=a.cone, iterations=a.iterations, ls_iterations=a.ls_iterations, timestep=a.timestep)
+    print(f"device {jax.devices()[0].device_kind}, x64 {a.x64}, {kw}")
+    for b, c, ms, us, sps in _bench(tuple(a.batch), **kw):
+        print(f"batch {b:6d}: compile {c:5.1f} s, {ms:8.3f} ms per batched step, {us:8.2f} us per rollout-step, "
+              f"{sps:10.0f} rollout-steps/s")
