@@ -18,7 +18,7 @@ import jax
 import jax.numpy as jnp
 
 from .control import Gains, angular_speed_margin, choose_direction, cone_margin, object_command, pushing_points
-from .control import robot_speeds, robot_turn_rates
+from .control import contact_keeping_speeds, limit_curvature, robot_speeds, robot_turn_rates
 from .failures import Failure
 from .sim.camera import Camera, add_pixel_noise, project
 from .sim.ideal import IdealState, faces_of, ideal_step, robot_poses
@@ -56,6 +56,8 @@ class LoopSettings:
     friction_cones: bool = True  # add the pushing points' friction cones to (22)
     strict_angular_speed: bool = False  # (23) violated is a failure, not only counted
     feedforward: bool = False  # the object's omega fed forward into (28)
+    max_curvature: float = 0.0  # rad per object size L: |omega| <= max_curvature * v (0: off, the paper's law)
+    contact_speeds: str = "paper"  # "paper": (27); "normal": match each contact's normal velocity (law.contact_keeping_speeds)
     frame_gate: float = 0.2
     hold_gate: float = 0.5
     rho_frac: float = 0.01  # converged: rho < rho_frac * rho_0 ...
@@ -243,6 +245,10 @@ def rollout(params: RolloutParams, settings: LoopSettings):
     feasible0 = dir_ok & pp_bar.feasible & pp_true.feasible
     faces = faces_of(poly_true, pp_true.edges, delta)
     r_bar_x = pp_bar.r[:, 0]
+    # The contacts' inward normals in the motion frame (x right of d, y along d).
+    d_hat = jnp.stack([-jnp.sin(delta), jnp.cos(delta)])
+    e_hat = jnp.stack([d_hat[1], -d_hat[0]])
+    n_bar = jnp.stack([pp_bar.normals @ e_hat, pp_bar.normals @ d_hat], axis=1)
     r_bar_norm = jnp.sqrt(jnp.sum(pp_bar.r**2, axis=1))
     plant = _plant_factory(settings.backend)(p, settings, start, delta, pp_true, faces)
     rho0 = jnp.sqrt(jnp.sum(start[:2] ** 2))
@@ -269,7 +275,12 @@ def rollout(params: RolloutParams, settings: LoopSettings):
         theta_bar = st.phi_bar + delta
         a_L, a_R = wrap(heading_bar[0] - theta_bar), wrap(heading_bar[1] - theta_bar)
         v, w = object_command(g, st.rho_bar, st.alpha_bar, st.phi_bar)
-        vL, vR = robot_speeds(v, w, r_bar_x[0], r_bar_x[1])
+        if settings.max_curvature > 0:
+            w = limit_curvature(w, v, settings.max_curvature)
+        if settings.contact_speeds == "normal":
+            vL, vR = contact_keeping_speeds(v, w, pp_bar.r[0], pp_bar.r[1], n_bar[0], n_bar[1])
+        else:
+            vL, vR = robot_speeds(v, w, r_bar_x[0], r_bar_x[1])
         wL, wR = robot_turn_rates(g, a_L, a_R, w, settings.feedforward)
         # Saturate both speeds by one factor: their ratio sets the object's turn (27).
         speed = jnp.stack([vL, vR])

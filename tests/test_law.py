@@ -169,3 +169,48 @@ def test_shape_errors_name_the_argument():
         robot_turn_rates(g, 0.0, jnp.ones(2))
     with pytest.raises(ValueError, match="gains.k_rho"):
         object_command(g._replace(k_rho=jnp.ones(2)), 1.0, 0.0, 0.0)
+
+
+# --- additions to the paper's law used on the physical plant ------------------------------------
+
+from pushvs_jax.control import contact_keeping_speeds, limit_curvature, pushing_points  # noqa: E402
+
+
+def test_contact_keeping_speeds_is_27_for_pushes_along_the_face_normal():
+    r_L, r_R = jnp.array([-0.3, -0.4]), jnp.array([0.3, -0.4])
+    n = jnp.array([0.0, 1.0])
+    got = contact_keeping_speeds(0.4, 0.2, r_L, r_R, n, n)
+    want = robot_speeds(0.4, 0.2, -0.3, 0.3)
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-15)
+
+
+@pytest.mark.parametrize("delta_deg", [-28.0, -10.0, 15.0, 25.0])
+def test_contact_keeping_speeds_close_the_normal_gap(delta_deg):
+    """A robot heading along d at the returned speed moves with the object's material point along the face normal."""
+    delta = math.radians(delta_deg)
+    poly = jnp.array([[-0.5, -0.4], [0.5, -0.4], [0.5, 0.4], [-0.5, 0.4]])
+    pp = pushing_points(poly, delta, 0.8)
+    d = jnp.array([-math.sin(delta), math.cos(delta)])
+    e = jnp.array([d[1], -d[0]])
+    n = jnp.stack([pp.normals @ e, pp.normals @ d], axis=1)  # inward normals, motion frame
+    v, w = 0.3, -0.15
+    speeds = jnp.stack(contact_keeping_speeds(v, w, pp.r[0], pp.r[1], n[0], n[1]))
+    pts = pushing_point_velocities(v, w, pp.r[0], pp.r[1])  # material points, motion frame
+    robot = jnp.stack([jnp.zeros(2), speeds], axis=1)  # robots move along y = d
+    gap_rate = jnp.sum((robot - pts) * n, axis=1)
+    np.testing.assert_allclose(gap_rate, 0.0, atol=1e-12)
+    # (27) does not: off the face normal it opens or closes the contacts.
+    speeds27 = jnp.stack(robot_speeds(v, w, pp.r[0, 0], pp.r[1, 0]))
+    gap27 = jnp.sum((jnp.stack([jnp.zeros(2), speeds27], axis=1) - pts) * n, axis=1)
+    assert float(jnp.max(jnp.abs(gap27))) > 1e-3
+
+
+def test_limit_curvature():
+    assert float(limit_curvature(0.5, 1.0, 0.3)) == pytest.approx(0.3)
+    assert float(limit_curvature(-0.5, 1.0, 0.3)) == pytest.approx(-0.3)
+    assert float(limit_curvature(0.1, 1.0, 0.3)) == pytest.approx(0.1)
+    assert float(limit_curvature(0.1, -1.0, 0.3)) == pytest.approx(0.1)  # |v|
+    g = jax.grad(lambda w: limit_curvature(w, 1.0, 0.3))(0.1)
+    assert float(g) == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="omega"):
+        limit_curvature(jnp.ones(2), 1.0, 0.3)

@@ -39,6 +39,8 @@ __all__ = [
     "object_command",
     "pushing_point_velocities",
     "robot_speeds",
+    "contact_keeping_speeds",
+    "limit_curvature",
     "robot_turn_rates",
 ]
 
@@ -103,6 +105,21 @@ def object_command(gains: Gains, rho_bar, alpha_bar, phi_bar):
     return v, omega
 
 
+def limit_curvature(omega, v, max_curvature):
+    """Clip the object's turn rate to ``|ω| ≤ max_curvature · |v|`` (an optional addition to (18)).
+
+    Two pushers can turn an object only as sharply as its support lets the
+    faster pusher alone turn it: asked for more, the slower robot loses
+    contact (see docs/mjx_plant.md, "Turning capacity").  ``max_curvature``
+    is in rad per unit of the similarity plane (per object size L), like
+    ``v``; a smooth function of its inputs except at the clip.
+    """
+    omega = _scalar("omega", omega)
+    v = _scalar("v", v)
+    lim = jnp.asarray(max_curvature, omega.dtype) * jnp.abs(v)
+    return jnp.clip(omega, -lim, lim)
+
+
 def pushing_point_velocities(v, omega, r_L, r_R):
     """Velocities of the two pushing points in the motion frame, eq. (14).
 
@@ -141,6 +158,40 @@ def robot_speeds(v, omega, r_Lx, r_Rx):
     r_Lx = _scalar("r_Lx", r_Lx)
     r_Rx = _scalar("r_Rx", r_Rx)
     return v + r_Lx * omega, v + r_Rx * omega
+
+
+def contact_keeping_speeds(v, omega, r_L, r_R, n_L, n_R):
+    """Robot speeds that keep both contacts closed when the push is off the face normals.
+
+    (27) matches the robots' speeds to the material points' velocities
+    *along d*.  When a contact's face normal is not d (δ ≠ 0 on a box, any
+    contact off a face's centre line), the material point under a robot
+    heading along d also moves *across* d, at ``−r_y ω`` (the x-term of (14)),
+    and part of that motion is along the face's normal: the robot separates
+    from (or digs into) the face at ``−r_y ω (x̂·n) / ... ``.  A real pusher
+    then leaves the object.  Matching the velocity along each contact's
+    inward normal ``n = (n_x, n_y)`` (motion frame) instead,
+
+        v_i (n_y) = (v ŷ + ω ẑ × r_i) · n = v n_y + ω (r_ix n_y − r_iy n_x)
+        v_i       = v + r_ix ω − r_iy ω n_x / n_y,
+
+    keeps the robot on the face while it slides along it.  For a push along
+    the face normal (n_x = 0) this is (27) exactly.  ``n_L``, ``n_R``: (2,)
+    inward unit normals in the motion frame, n_y > 0 (the push has a
+    component into the face; ``pushing_points`` guarantees it).
+    """
+    v = _scalar("v", v)
+    omega = _scalar("omega", omega)
+    r_L = _shaped("r_L", r_L, (2,))
+    r_R = _shaped("r_R", r_R, (2,))
+    n_L = _shaped("n_L", n_L, (2,))
+    n_R = _shaped("n_R", n_R, (2,))
+
+    def one(r, n):
+        ny = jnp.maximum(n[1], 1e-6)
+        return v + r[0] * omega - r[1] * omega * n[0] / ny
+
+    return one(r_L, n_L), one(r_R, n_R)
 
 
 def robot_turn_rates(gains: Gains, alpha_L, alpha_R, omega=0.0, feedforward=False):

@@ -11,7 +11,8 @@ Failures from the physics, checked at every camera frame:
 contact lost (a robot's bumper more than ``CONTACT_GAP`` from the box for
 longer than the grace time),
 sliding (the box's lateral speed over its forward speed beyond
-``SLIDE_RATIO`` while it moves), penetration beyond ``PENETRATION_TOL``,
+``SLIDE_RATIO`` while it moves, for longer than the same grace time: a
+start-up transient is no failure), penetration beyond ``PENETRATION_TOL``,
 tipping, and NaN.
 """
 
@@ -65,19 +66,21 @@ def mjx_plant(p, settings, start, delta, pp_true, faces) -> loop.Plant:
     grace = settings.pull_grace
 
     def step(state, speed, turn):
-        data, n_off = state
+        data, n_off, n_slide = state
         data, info = M.step(model, data, speed, turn, n_phys, max_accel=MAX_ACCEL)
         ci = M.contact_info(model, data, delta)
         touching = gaps(data) < CONTACT_GAP
         n_off = jnp.where(jnp.all(touching), 0, n_off + 1)
         sliding = (ci.box_forward > SLIDE_MIN_SPEED) & (jnp.abs(ci.box_slip) > SLIDE_RATIO)
-        events = jnp.stack([~info.finite, M.tipped(data), jnp.max(info.max_penetration) > PENETRATION_TOL, sliding, n_off > grace])
+        n_slide = jnp.where(sliding, n_slide + 1, 0)
+        events = jnp.stack([~info.finite, M.tipped(data), jnp.max(info.max_penetration) > PENETRATION_TOL, n_slide > grace,
+                            n_off > grace])
         codes = jnp.array([Failure.NUMERICAL, Failure.TIPPED, Failure.PENETRATION, Failure.SLIDING, Failure.CONTACT_LOST], jnp.int32)
         code = jnp.where(jnp.any(events), codes[jnp.argmax(events)], jnp.int32(Failure.NONE))
-        return (data, n_off), touching, code
+        return (data, n_off, n_slide), touching, code
 
     return loop.Plant(
-        state0=(data0, jnp.int32(0)),
+        state0=(data0, jnp.int32(0), jnp.int32(0)),
         step=step,
         object_pose=lambda s: M.object_pose(s[0]),
         robot_poses=lambda s: M.robot_poses(s[0]),

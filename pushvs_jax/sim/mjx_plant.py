@@ -640,10 +640,11 @@ def physics_step(model: mjx.Model, data: mjx.Data, speed, turn, max_accel=None) 
 def step(model: mjx.Model, data: mjx.Data, speed, turn, n_substeps: int, max_accel=DEFAULT_MAX_ACCEL):
     """Apply robot commands speed (2,) m/s and turn (2,) rad/s for n_substeps physics steps.
 
-    The commands are clipped to the model's limits (``limits``).  The forward
-    speed target moves linearly over the substeps from its previous value to
-    the command (a first-order hold), by at most max_accel (m/s^2; None: no
-    limit, the command applies at once): a step in the command is no impact,
+    Both speeds are scaled by one factor into the model's limits (``limits``;
+    their ratio sets the object's turn).  The forward speed targets move
+    linearly over the substeps from their previous values to the command (a
+    first-order hold), the pair by one factor so that the faster change is at
+    most max_accel (m/s^2; None: no limit, the command applies at once): a step in the command is no impact,
     and the pushed box sees a smooth acceleration.  Each substep turns the
     targets into the motors' world velocity targets along the robot's heading
     (with the servo-lag lead of ``_ctrl``), so the servo drives the lateral
@@ -652,13 +653,16 @@ def step(model: mjx.Model, data: mjx.Data, speed, turn, n_substeps: int, max_acc
     speed = jnp.asarray(speed, data.qpos.dtype)
     turn = jnp.asarray(turn, data.qpos.dtype)
     vmax, _ = limits(model)
-    speed = jnp.clip(speed, -vmax, vmax)
+    # One factor for both robots, in the limit and in the ramp: the ratio of
+    # the two speeds is what turns the object (27), so neither may distort it.
+    speed = speed * jnp.minimum(1.0, vmax / jnp.maximum(jnp.max(jnp.abs(speed)), 1e-12))
     if max_accel is None:
         targets = jnp.broadcast_to(speed, (n_substeps, 2))
     else:
         prev = _forward_targets(data)
         span = max_accel * model.opt.timestep * n_substeps
-        dv = jnp.clip(speed - prev, -span, span)
+        dv = speed - prev
+        dv = dv * jnp.minimum(1.0, span / jnp.maximum(jnp.max(jnp.abs(dv)), 1e-12))
         frac = (jnp.arange(n_substeps, dtype=speed.dtype) + 1) / n_substeps
         targets = prev + frac[:, None] * dv
 

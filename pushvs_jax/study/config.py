@@ -468,6 +468,9 @@ class ControlConfig(_Section):
     k_max: float = _f(1.4, _number(gt=0), "", "upper bound of the unknown scale k of (16)")
     eps_alpha: float = _f(0.7, _number(gt=0, lt=math.pi / 2, hi_label="pi/2"), "rad", "margin eps_alpha of (23)/(25), in (0, pi/2)")
     strict_angular_speed: bool = _f(False, _boolean(), "", "enforce the angular-speed condition (23), |omega| <= v / r, at every step (false: only monitor it)")
+    cone_safety_deg: float = _f(2.0, _number(ge=0, lt=90), "deg", "the direction choice keeps this far inside the contacts' friction cones, in [0, 90)")
+    max_curvature: float = _f(0.0, _number(ge=0), "rad/L", "clip the object's turn rate to |omega| <= max_curvature * v (per object size L); 0 = off, the paper's law")
+    contact_speeds: str = _f("paper", _choice("paper", "normal"), "", "robot speeds: \"paper\" = (27); \"normal\" = match each contact's normal velocity (keeps off-normal pushes in contact)")
 
     def _check(self):
         if self.k_min > self.k_max:
