@@ -488,6 +488,69 @@ class ConvergenceConfig(_Section):
     contact_loss_s: float = _f(0.5, _number(ge=0), "s", "how long a robot may lose contact before the rollout fails")
 
 
+# Keys a sweep may vary per rollout (everything else shapes the compiled program).
+SWEEP_KEYS = (
+    "start.x", "start.y", "start.theta_deg",
+    "camera.eye.x", "camera.eye.y", "camera.eye.z", "camera.target.x", "camera.target.y", "camera.target.z",
+    "camera.focal_px", "camera.cx", "camera.cy", "camera.k1", "camera.k2", "camera.noise_px",
+    "object.mu_c", "object.mu_f", "object.mass", "object.size.x", "object.size.y", "object.size.z",
+    "gains.k_rho", "gains.k_alpha", "gains.k_phi", "gains.k_omega",
+    "robots.max_speed", "robots.max_turn_rate",
+)
+_AXIS_KINDS = ("values", "linspace", "uniform", "normal")
+
+
+def _axes() -> Parser:
+    """``[sweep.axes]``: KEY = [v, ...] | {values = [...]} | {linspace = [lo, hi, n]} | {uniform = [lo, hi]} | {normal = [mean, std]}.
+
+    Returned as a tuple of (key, kind, args) sorted by key (a canonical form)."""
+
+    def parse(v):
+        if isinstance(v, tuple) and all(isinstance(a, tuple) and len(a) == 3 for a in v):
+            v = {k: {kind: list(args)} for k, kind, args in v}
+        if not isinstance(v, dict):
+            raise _Invalid(f"expected a table of axes (KEY = spec), got {_got(v)}")
+        out = []
+        for key, spec in v.items():
+            if key not in SWEEP_KEYS:
+                raise _Invalid(f"{key!r} cannot be swept (sweepable: {_known(SWEEP_KEYS)})", f"axes.{key}")
+            if isinstance(spec, (list, tuple)):
+                spec = {"values": list(spec)}
+            if not isinstance(spec, dict) or len(spec) != 1 or next(iter(spec)) not in _AXIS_KINDS:
+                raise _Invalid(f"expected a list of values or a table with one of {_known(_AXIS_KINDS)}, got {_show(spec)}", f"axes.{key}")
+            kind, args = next(iter(spec.items()))
+            if not isinstance(args, (list, tuple)) or not all(_is_number(a) for a in args):
+                raise _Invalid(f"{kind}: expected a list of numbers, got {_show(args)}", f"axes.{key}")
+            args = tuple(float(a) for a in args)
+            need = {"linspace": 3, "uniform": 2, "normal": 2}.get(kind)
+            if kind == "values" and len(args) == 0:
+                raise _Invalid("values: at least one value is required", f"axes.{key}")
+            if need is not None and len(args) != need:
+                raise _Invalid(f"{kind}: expected {need} numbers, got {len(args)}", f"axes.{key}")
+            if kind == "linspace" and (args[2] < 1 or args[2] != int(args[2])):
+                raise _Invalid(f"linspace: the count must be an integer >= 1, got {_g(args[2])}", f"axes.{key}")
+            if kind == "uniform" and not args[0] < args[1]:
+                raise _Invalid(f"uniform: needs lo < hi, got {_show(list(args))}", f"axes.{key}")
+            if kind == "normal" and not args[1] >= 0:
+                raise _Invalid(f"normal: the standard deviation must be >= 0, got {_g(args[1])}", f"axes.{key}")
+            out.append((key, kind, args))
+        return tuple(sorted(out))
+
+    parse.expects = "a table of axes"
+    return parse
+
+
+@dataclass(frozen=True)
+class SweepConfig(_Section):
+    """``[sweep]``: the rollouts of ``pushvs run``: every case times the grid of the grid axes times ``samples`` draws."""
+
+    _name: ClassVar[str] = "sweep"
+    seed: int = _f(0, _integer(ge=0), "", "seed of the distribution axes' draws")
+    samples: int = _f(1, _integer(gt=0), "", "draws of the distribution axes per grid point and case")
+    chunk: int = _f(256, _integer(gt=0), "", "rollouts per chunk (one compiled call, one result file)")
+    axes: tuple = _f((), _axes(), "", "the swept keys: KEY = [values] | {linspace = [lo, hi, n]} | {uniform = [lo, hi]} | {normal = [mean, std]}")
+
+
 @dataclass(frozen=True)
 class CaseConfig:
     """One ``[[cases]]`` entry: a start pose pushed to the target (0, 0, 0).
@@ -533,6 +596,7 @@ class Config:
     rectifier: RectifierConfig = field(default_factory=RectifierConfig)
     control: ControlConfig = field(default_factory=ControlConfig)
     convergence: ConvergenceConfig = field(default_factory=ConvergenceConfig)
+    sweep: SweepConfig = field(default_factory=SweepConfig)
     cases: tuple[CaseConfig, ...] = _PAPER_CASES
 
     def __post_init__(self):
@@ -575,6 +639,7 @@ _SECTIONS: dict[str, type] = {
     "rectifier": RectifierConfig,
     "control": ControlConfig,
     "convergence": ConvergenceConfig,
+    "sweep": SweepConfig,
 }
 _TOP_KEYS = tuple(_SECTIONS) + ("cases",)
 _CASE_KEYS = ("start", "name")
@@ -827,6 +892,7 @@ def config_to_dict(cfg: Config) -> dict:
     for name in _SECTIONS:
         sec = getattr(cfg, name)
         out[name] = {f.name: _plain(getattr(sec, f.name)) for f in dataclasses.fields(sec) if getattr(sec, f.name) is not None}
+    out["sweep"]["axes"] = {k: {kind: list(args)} for k, kind, args in cfg.sweep.axes}
     out["cases"] = [{"name": c.name, "start": list(c.start)} for c in cfg.cases]
     return out
 
@@ -876,7 +942,15 @@ def dump_toml(cfg: Config) -> str:
         lines.append("")
         lines.append(f"[{name}]")
         for k, v in d[name].items():
+            if isinstance(v, dict):
+                continue
             lines.append(f"{k} = {_toml_value(v)}")
+        if name == "sweep":
+            lines.append("")
+            lines.append("[sweep.axes]")
+            for k, spec in d[name]["axes"].items():
+                (kind, args), = spec.items()
+                lines.append(f"{_toml_str(k)} = {{ {kind} = {_toml_value(args)} }}")
     for c in d["cases"]:
         lines.append("")
         lines.append("[[cases]]")
