@@ -17,6 +17,14 @@ from .sim.camera import Camera, add_pixel_noise, camera_center, focal_from_fov, 
 
 __version__ = "0.1.0"
 
+
+def load_results(out_dir):
+    """Reload the results of ``pushvs run`` (see ``pushvs_jax.study.sweep.load_results``)."""
+    from .study.sweep import load_results as _load
+
+    return _load(out_dir)
+
+
 __all__ = list(_vision_all) + list(_control_all) + [
     "Camera",
     "add_pixel_noise",
@@ -25,5 +33,6 @@ __all__ = list(_vision_all) + list(_control_all) + [
     "look_at",
     "plane_homography",
     "project",
+    "load_results",
     "__version__",
 ]

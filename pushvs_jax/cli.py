@@ -7,7 +7,10 @@ reported as ``error: FILE: KEY: REASON`` with exit status 2, before any work.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+
+import numpy as np
 
 
 def _demo(args) -> int:
@@ -34,6 +37,38 @@ def _reproduce(args) -> int:
     return 0
 
 
+def _run(args) -> int:
+    from .failures import FAILURE_NAMES
+    from .study.config import load_config
+    from .study.sweep import load_results, run_sweep
+
+    overrides = list(args.set or [])
+    if args.backend:
+        overrides.append(f"run.backend={args.backend}")
+    cfg = load_config(args.config, overrides)
+    if cfg.run.backend == "mjx":
+        try:
+            from .sim import mjx_loop  # noqa: F401
+        except ImportError as e:
+            from .study.experiment import BackendUnavailable
+
+            raise BackendUnavailable(f"run.backend = 'mjx' is not available ({e})") from None
+    try:
+        out = run_sweep(cfg, args.out, restart=args.restart, progress=not args.no_progress)
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: finished chunks are kept in {args.out}; run the same command to continue", file=sys.stderr)
+        return 130
+    res = load_results(out)
+    n = len(res["converged"])
+    print(f"{n} rollouts, {res['converged'].mean() * 100:.1f} % converged, {res.timings['total_wall_s']:.1f} s in the chunks "
+          f"({n / max(res.timings['total_wall_s'], 1e-9):.1f} rollouts/s)")
+    codes, counts = np.unique(res["failure"], return_counts=True)
+    for c, k in zip(codes, counts):
+        print(f"  {FAILURE_NAMES[int(c)]:<28} {k:>8} ({k / n * 100:.1f} %)")
+    print(f"results: pushvs_jax.load_results({str(out)!r})")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pushvs", description="Uncalibrated image-based pushing with two mobile robots, in JAX.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -50,6 +85,15 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config key, e.g. camera.eye=[6,-14,9] (repeatable)")
     r.add_argument("--no-plots", action="store_true", help="skip the figures")
     r.set_defaults(func=_reproduce)
+
+    u = sub.add_parser("run", help="a sweep: every case x the [sweep] axes, chunked, sharded over the local devices, resumable")
+    u.add_argument("config", help="experiment config (TOML) with a [sweep] section")
+    u.add_argument("--out", default=None, help="output directory (default: out/<config name>)")
+    u.add_argument("--backend", choices=["ideal", "mjx"], default=None, help="plant (default: the config's run.backend)")
+    u.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config key (repeatable)")
+    u.add_argument("--restart", action="store_true", help="discard the results in --out and start over")
+    u.add_argument("--no-progress", action="store_true", help="no progress bar")
+    u.set_defaults(func=_run)
     return p
 
 
@@ -57,13 +101,17 @@ def main(argv=None) -> int:
     from .study.config import ConfigError
     from .study.experiment import BackendUnavailable
 
+    from .study.sweep import RunDirConflict
+
     args = build_parser().parse_args(argv)
+    if getattr(args, "command", None) == "run" and args.out is None:
+        args.out = os.path.join("out", os.path.splitext(os.path.basename(args.config))[0])
     try:
         return args.func(args)
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    except BackendUnavailable as e:
+    except (BackendUnavailable, RunDirConflict) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -1,0 +1,303 @@
+"""The batch driver behind ``pushvs run``: chunked, sharded, resumable sweeps.
+
+``design(cfg)`` expands ``[sweep]`` into a table of per-rollout values (one row
+per rollout: case, grid point, sample); ``run_sweep(cfg, out_dir)`` runs it in
+chunks of ``sweep.chunk`` rollouts, each chunk one call of the compiled,
+vmapped rollout with its batch axis sharded over every local device (a 1-D
+``jax.sharding.Mesh``), and writes each chunk's summary to
+``out_dir/chunks/chunk_NNNNN.npz`` atomically (a temporary file renamed into
+place).  Started again with the same config, it skips the chunks already
+there, so an interrupted run loses nothing and repeats nothing; a different
+config in an existing directory is refused unless ``restart=True``.
+
+``load_results(out_dir)`` returns the per-rollout arrays (a ``Results`` dict,
+every entry with the rollouts along axis 0) with the provenance
+(``.manifest``) and chunk timings (``.timings``) kept apart.
+
+Reproducibility: a rollout's pixel-noise key is ``fold_in(PRNGKey(run.seed),
+row)`` and the distribution axes are drawn from ``default_rng([sweep.seed,
+axis])``, so results do not depend on the chunk size or the device count.
+
+Multi-host: call ``jax.distributed.initialize()`` in each process before
+``run_sweep``; ``jax.devices()`` then spans every host and the mesh shards
+over all of them (each process must see the same ``out_dir``; only process 0
+writes).  Not tested here.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from .. import __version__
+from ..loop import batched_rollout
+from .config import Config, config_hash, config_to_dict
+from .experiment import params_from_config, settings_from_config
+
+__all__ = ["design", "run_sweep", "load_results", "Results", "RunDirConflict"]
+
+MANIFEST = "manifest.json"
+CHUNKS = "chunks"
+
+
+class RunDirConflict(RuntimeError):
+    """The output directory holds a run of a different config."""
+
+
+def design(cfg: Config) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """(axis keys, values (N, n_axes) float64, case index (N,) int) of every rollout.
+
+    Order: case slowest, then the grid axes (in key order), then the sample
+    index fastest.  Distribution axes are drawn per row.
+    """
+    sw = cfg.sweep
+    grid_axes = [(k, kind, a) for k, kind, a in sw.axes if kind in ("values", "linspace")]
+    dist_axes = [(k, kind, a) for k, kind, a in sw.axes if kind in ("uniform", "normal")]
+    grids = [np.asarray(a, float) if kind == "values" else np.linspace(a[0], a[1], int(a[2])) for _, kind, a in grid_axes]
+    shape = (len(cfg.cases), *[len(g) for g in grids], sw.samples)
+    idx = np.indices(shape).reshape(len(shape), -1)
+    n = idx.shape[1]
+    keys, cols = [], []
+    for j, (k, _, _) in enumerate(grid_axes):
+        keys.append(k)
+        cols.append(grids[j][idx[1 + j]])
+    for k, kind, a in dist_axes:
+        rng = np.random.default_rng([sw.seed, [x for x, _, _ in sw.axes].index(k)])
+        keys.append(k)
+        cols.append(rng.uniform(a[0], a[1], n) if kind == "uniform" else rng.normal(a[0], a[1], n))
+    values = np.stack(cols, axis=1) if cols else np.zeros((n, 0))
+    return keys, values, idx[0].astype(np.int64)
+
+
+def _params_for_rows(cfg: Config, base, keys, values, case_idx, rows):
+    """RolloutParams for the given rows (numpy rows of the design), the swept keys applied."""
+    from ..sim.camera import look_at
+
+    dtype = base.start.dtype
+    p = jax.tree.map(lambda x: x[case_idx[rows]], base)
+    v = {k: jnp.asarray(values[rows, j], dtype) for j, k in enumerate(keys)}
+    start = p.start
+    for j, k in enumerate(("start.x", "start.y", "start.theta_deg")):
+        if k in v:
+            start = start.at[:, j].set(jnp.deg2rad(v[k]) if j == 2 else v[k])
+    gains = p.gains._replace(**{k.split(".")[1]: v[k] for k in v if k.startswith("gains.")})
+    box = p.box
+    for j, ax in enumerate("xyz"):
+        if f"object.size.{ax}" in v:
+            box = box.at[:, j].set(v[f"object.size.{ax}"])
+    camera = p.camera
+    cam_keys = [k for k in v if k.startswith("camera.") and k != "camera.noise_px"]
+    if cam_keys:
+        c = cfg.camera
+        n = len(rows)
+        col = lambda name, default: v.get(name, jnp.full((n,), default, dtype))
+        eye = jnp.stack([col(f"camera.eye.{a}", c.eye[i]) for i, a in enumerate("xyz")], 1)
+        tgt = jnp.stack([col(f"camera.target.{a}", c.target[i]) for i, a in enumerate("xyz")], 1)
+        up = jnp.asarray(c.up, dtype)
+        cx = col("camera.cx", c.width / 2 if c.cx is None else c.cx)
+        cy = col("camera.cy", c.height / 2 if c.cy is None else c.cy)
+
+        def one(e, t, f, cx_, cy_, k1, k2):
+            return look_at(e, t, up, focal_px=f, width=c.width, height=c.height, cx=cx_, cy=cy_,
+                           skew=jnp.asarray(c.skew, dtype), k1=k1, k2=k2)
+
+        camera = jax.vmap(one)(eye, tgt, col("camera.focal_px", c.focal_px), cx, cy, col("camera.k1", c.k1), col("camera.k2", c.k2))
+    key0 = jax.random.PRNGKey(cfg.run.seed)
+    keys_rng = jax.vmap(lambda r: jax.random.fold_in(key0, r))(jnp.asarray(rows, jnp.uint32))
+    return p._replace(
+        start=start, gains=gains, box=box, camera=camera, key=keys_rng,
+        noise_px=v.get("camera.noise_px", p.noise_px), mu_c=v.get("object.mu_c", p.mu_c), mu_f=v.get("object.mu_f", p.mu_f),
+        mass=v.get("object.mass", p.mass), max_speed=v.get("robots.max_speed", p.max_speed),
+        max_turn=v.get("robots.max_turn_rate", p.max_turn),
+    )
+
+
+def _atomic_npz(path: Path, arrays: dict) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as f:
+        np.savez(f, **arrays)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def _atomic_json(path: Path, doc: dict) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(doc, indent=2))
+    os.replace(tmp, path)
+
+
+def _versions() -> dict:
+    out = {"pushvs_jax": __version__, "jax": jax.__version__, "numpy": np.__version__, "python": platform.python_version()}
+    try:
+        import jaxlib
+
+        out["jaxlib"] = jaxlib.__version__
+    except Exception:  # pragma: no cover
+        pass
+    try:
+        import mujoco
+
+        out["mujoco"] = mujoco.__version__
+    except Exception:  # pragma: no cover
+        pass
+    return out
+
+
+class _Progress:
+    def __init__(self, total, done, stream=sys.stderr, enabled=True):
+        self.total, self.done, self.stream, self.enabled = total, done, stream, enabled
+        self.t0, self.new = time.perf_counter(), 0
+
+    def update(self, n):
+        self.done += n
+        self.new += n
+        if not self.enabled:
+            return
+        dt = max(time.perf_counter() - self.t0, 1e-9)
+        w = 30
+        filled = int(w * self.done / max(self.total, 1))
+        self.stream.write(f"\r[{'#' * filled}{'.' * (w - filled)}] {self.done}/{self.total} rollouts, {self.new / dt:.1f} rollouts/s")
+        self.stream.flush()
+
+    def close(self):
+        if self.enabled:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def run_sweep(cfg: Config, out_dir, *, restart: bool = False, progress: bool = True, max_chunks: int | None = None,
+              devices=None, log=print) -> Path:
+    """Run (or continue) the sweep of ``cfg`` into ``out_dir``; returns the directory.
+
+    max_chunks: stop after computing this many new chunks (for tests and staged runs).
+    """
+    out = Path(out_dir)
+    chunks_dir = out / CHUNKS
+    h = config_hash(cfg)
+    man_path = out / MANIFEST
+    if man_path.exists():
+        old = json.loads(man_path.read_text())
+        if old.get("config_hash") != h:
+            if not restart:
+                raise RunDirConflict(f"{out} holds a run of a different config (hash {old.get('config_hash', '?')[:12]}, "
+                                     f"this one {h[:12]}); use another --out or --restart to start over")
+            for f in chunks_dir.glob("chunk_*.npz"):
+                f.unlink()
+    elif restart and chunks_dir.exists():
+        for f in chunks_dir.glob("chunk_*.npz"):
+            f.unlink()
+    chunks_dir.mkdir(parents=True, exist_ok=True)
+    for f in chunks_dir.glob("*.tmp"):
+        f.unlink()  # a chunk being written when the run stopped
+
+    keys, values, case_idx = design(cfg)
+    n = len(case_idx)
+    devices = list(devices if devices is not None else jax.devices())
+    nd = len(devices)
+    size = cfg.sweep.chunk
+    size = int(math.ceil(size / nd) * nd)  # a multiple of the device count
+    n_chunks = int(math.ceil(n / size))
+    manifest = {
+        "config_hash": h, "config": config_to_dict(cfg), "n_rollouts": n, "chunk": size, "n_chunks": n_chunks,
+        "axes": keys, "versions": _versions(), "devices": [str(d) for d in devices], "platform": devices[0].platform,
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+    }
+    if man_path.exists() and json.loads(man_path.read_text()).get("config_hash") == h:
+        manifest["created"] = json.loads(man_path.read_text()).get("created", manifest["created"])
+    _atomic_json(man_path, manifest)
+    _atomic_npz(out / "design.npz", {"values": values, "case": case_idx, "axes": np.asarray(keys, dtype=str)})
+
+    todo = [k for k in range(n_chunks) if not (chunks_dir / f"chunk_{k:05d}.npz").exists()]
+    done_rollouts = n - sum(min(size, n - k * size) for k in todo)
+    log(f"pushvs run: {n} rollouts in {n_chunks} chunks of {size} on {nd} {devices[0].platform} device(s); "
+        f"{n_chunks - len(todo)} chunks already done")
+    if not todo:
+        return out
+    settings = settings_from_config(cfg, record=False)
+    base = params_from_config(cfg)
+    fn = batched_rollout(settings)
+    mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
+    shard = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
+    compiled = None
+    compile_s = 0.0
+    bar = _Progress(n, done_rollouts, enabled=progress)
+    try:
+        for i, k in enumerate(todo):
+            if max_chunks is not None and i >= max_chunks:
+                break
+            rows = np.arange(k * size, (k + 1) * size)
+            valid = rows < n
+            rows = np.where(valid, rows, n - 1)  # pad the last chunk (one compiled shape)
+            p = _params_for_rows(cfg, base, keys, values, case_idx, rows)
+            p = jax.device_put(p, shard)
+            if compiled is None:
+                t0 = time.perf_counter()
+                compiled = fn.lower(p).compile()
+                compile_s = time.perf_counter() - t0
+                bar.t0 = time.perf_counter()
+            t0 = time.perf_counter()
+            summary, _ = compiled(p)
+            summary = jax.device_get(summary)
+            wall = time.perf_counter() - t0
+            arrays = {f: np.asarray(getattr(summary, f))[valid] for f in summary._fields}
+            arrays["row"] = rows[valid]
+            arrays["_wall_s"] = np.asarray(wall)
+            arrays["_compile_s"] = np.asarray(compile_s if i == 0 else 0.0)
+            if jax.process_index() == 0:
+                _atomic_npz(chunks_dir / f"chunk_{k:05d}.npz", arrays)
+            bar.update(int(valid.sum()))
+    finally:
+        bar.close()
+    return out
+
+
+class Results(dict):
+    """Per-rollout arrays (axis 0 = rollout, in design order); ``.manifest`` and ``.timings`` hold the rest."""
+
+    manifest: dict
+    timings: dict
+
+
+def load_results(out_dir) -> Results:
+    """Reload a ``pushvs run`` directory: a dict of numpy arrays, one entry per rollout along axis 0.
+
+    Entries: the swept axes by key (``"object.mu_c"``), ``case``, ``row`` and
+    every Summary field (``converged``, ``failure``, ``t_converge``, ...).
+    ``.manifest`` is the provenance (config, versions, devices);
+    ``.timings`` the wall time per chunk.  Raises FileNotFoundError naming
+    the directory if it holds no run, and ValueError if chunks are missing
+    (an unfinished run: run the same command again to complete it).
+    """
+    out = Path(out_dir)
+    man_path = out / MANIFEST
+    if not man_path.exists():
+        raise FileNotFoundError(f"{out}: no {MANIFEST} (not a pushvs run directory)")
+    manifest = json.loads(man_path.read_text())
+    d = np.load(out / "design.npz")
+    missing = [k for k in range(manifest["n_chunks"]) if not (out / CHUNKS / f"chunk_{k:05d}.npz").exists()]
+    if missing:
+        raise ValueError(f"{out}: {len(missing)} of {manifest['n_chunks']} chunks missing (first: {missing[0]}); "
+                         "run the same command again to finish the run")
+    parts, walls, comp = [], [], 0.0
+    for k in range(manifest["n_chunks"]):
+        with np.load(out / CHUNKS / f"chunk_{k:05d}.npz") as z:
+            parts.append({f: z[f] for f in z.files if not f.startswith("_")})
+            walls.append(float(z["_wall_s"]))
+            comp += float(z["_compile_s"]) if "_compile_s" in z.files else 0.0
+    res = Results({f: np.concatenate([p[f] for p in parts]) for f in parts[0]})
+    for j, key in enumerate([str(a) for a in d["axes"]]):
+        res[key] = d["values"][:, j]
+    res["case"] = d["case"]
+    res.manifest = manifest
+    res.timings = {"chunk_wall_s": np.asarray(walls), "total_wall_s": float(np.sum(walls)), "compile_s": comp}
+    return res
