@@ -114,27 +114,31 @@ def test_cli_bad_axis_exit_2(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
-def test_sharded_on_4_cpu_devices_matches_one_device(full_run, tmp_path):
+def test_sharded_on_4_cpu_devices_matches_one_device(tmp_path):
+    """float64, so that the comparison is tight: in float32 a 2-row shard and an 8-row batch
+    vectorise differently and the noisy closed loop amplifies the rounding (0.8 % seen in one
+    final orientation); in float64 the same rows agree to 1e-9."""
+    text = SWEEP.replace("horizon_s = 4.0", 'horizon_s = 4.0\ndtype = "float64"')
+    one = tmp_path / "one"
+    run_sweep(loads_config(text), one, progress=False, log=lambda *a: None)
     script = textwrap.dedent(f"""
         import os
         os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4"
         import jax
+        jax.config.update("jax_enable_x64", True)
         assert len(jax.devices()) == 4, jax.devices()
         from pushvs_jax.study.config import loads_config
         from pushvs_jax.study.sweep import run_sweep
-        run_sweep(loads_config({SWEEP!r}), {str(tmp_path)!r}, progress=False)
+        run_sweep(loads_config({text!r}), {str(tmp_path / "four")!r}, progress=False)
     """)
     env = dict(os.environ)
     env.pop("XLA_FLAGS", None)
     r = subprocess.run([sys.executable, "-c", script], env=env, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr[-3000:]
-    res4, res1 = load_results(tmp_path), load_results(full_run)
-    assert len(res4.manifest["devices"]) == 4
+    res4, res1 = load_results(tmp_path / "four"), load_results(one)
+    assert len(res4.manifest["devices"]) == 4 and len(res1.manifest["devices"]) == 1
     for k in res1:
         if res1[k].dtype.kind == "f":
-            # Same program per row, but a 2-row shard and an 8-row batch vectorise differently in
-            # float32 (XLA reassociates the batched reductions); over a 4 s closed loop with noise
-            # that was measured at 2.3e-5 relative.  Stated tolerance: 1e-4 relative.
-            np.testing.assert_allclose(res4[k], res1[k], rtol=1e-4, atol=1e-5, err_msg=k)
+            np.testing.assert_allclose(res4[k], res1[k], rtol=1e-9, atol=1e-12, err_msg=k)
         else:
             np.testing.assert_array_equal(res4[k], res1[k], err_msg=k)
