@@ -39,20 +39,11 @@ def _reproduce(args) -> int:
 
 def _run(args) -> int:
     from .failures import FAILURE_NAMES
-    from .study.config import load_config
+    from .study.experiment import require_backend
     from .study.sweep import load_results, run_sweep
 
-    overrides = list(args.set or [])
-    if args.backend:
-        overrides.append(f"run.backend={args.backend}")
-    cfg = load_config(args.config, overrides)
-    if cfg.run.backend == "mjx":
-        try:
-            from .sim import mjx_loop  # noqa: F401
-        except ImportError as e:
-            from .study.experiment import BackendUnavailable
-
-            raise BackendUnavailable(f"run.backend = 'mjx' is not available ({e})") from None
+    cfg = _load(args)
+    require_backend(cfg)
     try:
         out = run_sweep(cfg, args.out, restart=args.restart, progress=not args.no_progress)
     except KeyboardInterrupt:

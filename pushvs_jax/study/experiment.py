@@ -131,13 +131,18 @@ def warn_margins(margins: dict) -> list[str]:
     return bad
 
 
-def run_cases(cfg: Config, record: bool = True):
-    """Run every case of the config through one compiled rollout; returns numpy (summary, traj, timing)."""
+def require_backend(cfg: Config) -> None:
+    """Raise BackendUnavailable (before any work) if the config's plant cannot be loaded."""
     if cfg.run.backend == "mjx":
         try:
             from ..sim import mjx_loop  # noqa: F401
         except ImportError as e:
             raise BackendUnavailable(f"run.backend = 'mjx' is not available in this version ({e})") from None
+
+
+def run_cases(cfg: Config, record: bool = True):
+    """Run every case of the config through one compiled rollout; returns numpy (summary, traj, timing)."""
+    require_backend(cfg)
     settings = settings_from_config(cfg, record=record)
     params = params_from_config(cfg)
     fn = batched_rollout(settings)

@@ -212,7 +212,7 @@ def run_sweep(cfg: Config, out_dir, *, restart: bool = False, progress: bool = T
         "axes": keys, "versions": _versions(), "devices": [str(d) for d in devices], "platform": devices[0].platform,
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
-    if man_path.exists() and json.loads(man_path.read_text()).get("config_hash") == h:
+    if man_path.exists():  # same config (checked above): keep the run's creation time
         manifest["created"] = json.loads(man_path.read_text()).get("created", manifest["created"])
     _atomic_json(man_path, manifest)
     _atomic_npz(out / "design.npz", {"values": values, "case": case_idx, "axes": np.asarray(keys, dtype=str)})
