@@ -25,6 +25,14 @@ def load_results(out_dir):
     return _load(out_dir)
 
 
+def load_study(out_dir):
+    """Reload a ``pushvs run`` of a config with ``[sweep.variants]``: {variant name: results}
+    ({None: results} for a run without variants; see ``pushvs_jax.study.sweep.load_study``)."""
+    from .study.sweep import load_study as _load
+
+    return _load(out_dir)
+
+
 __all__ = list(_vision_all) + list(_control_all) + [
     "Camera",
     "add_pixel_noise",
@@ -34,5 +42,6 @@ __all__ = list(_vision_all) + list(_control_all) + [
     "plane_homography",
     "project",
     "load_results",
+    "load_study",
     "__version__",
 ]

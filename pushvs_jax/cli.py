@@ -37,26 +37,56 @@ def _reproduce(args) -> int:
     return 0
 
 
-def _run(args) -> int:
+def _summary_lines(name, res) -> list[str]:
     from .failures import FAILURE_NAMES
+
+    n = len(res["converged"])
+    wall = res.timings["total_wall_s"]
+    lines = [f"{(name + ': ') if name else ''}{n} rollouts, {res['converged'].mean() * 100:.1f} % converged, "
+             f"{wall:.1f} s in the chunks ({n / max(wall, 1e-9):.1f} rollouts/s; compile {res.timings['compile_s']:.1f} s)"]
+    codes, counts = np.unique(res["failure"], return_counts=True)
+    for c, k in zip(codes, counts):
+        lines.append(f"  {FAILURE_NAMES[int(c)]:<28} {k:>8} ({k / n * 100:.1f} %)")
+    return lines
+
+
+def _run(args) -> int:
+    from .study.config import full_size, variant_configs
     from .study.experiment import require_backend
-    from .study.sweep import load_results, run_sweep
+    from .study.sweep import load_study, run_study
 
     cfg = _load(args)
-    require_backend(cfg)
+    if args.full:
+        if not cfg.sweep.full:
+            print(f"error: {args.config}: sweep.full: --full needs a [sweep.full] table (samples / chunk / axes)", file=sys.stderr)
+            return 2
+        cfg = full_size(cfg)
+    for _, v in variant_configs(cfg, args.config):  # every variant validated before any work
+        require_backend(v)
     try:
-        out = run_sweep(cfg, args.out, restart=args.restart, progress=not args.no_progress)
+        out = run_study(cfg, args.out, file=args.config, restart=args.restart, progress=not args.no_progress)
     except KeyboardInterrupt:
         print(f"\ninterrupted: finished chunks are kept in {args.out}; run the same command to continue", file=sys.stderr)
         return 130
-    res = load_results(out)
-    n = len(res["converged"])
-    print(f"{n} rollouts, {res['converged'].mean() * 100:.1f} % converged, {res.timings['total_wall_s']:.1f} s in the chunks "
-          f"({n / max(res.timings['total_wall_s'], 1e-9):.1f} rollouts/s)")
-    codes, counts = np.unique(res["failure"], return_counts=True)
-    for c, k in zip(codes, counts):
-        print(f"  {FAILURE_NAMES[int(c)]:<28} {k:>8} ({k / n * 100:.1f} %)")
-    print(f"results: pushvs_jax.load_results({str(out)!r})")
+    for name, res in load_study(out).items():
+        print("\n".join(_summary_lines(name, res)))
+    print(f"results: pushvs_jax.load_results({str(out)!r})" if not cfg.sweep.variants else
+          f"results: pushvs_jax.load_study({str(out)!r}) (one pushvs_jax.load_results per variant directory)")
+    if not args.no_plots:
+        from .study.figures import plot_study
+
+        plot_study(out)
+    return 0
+
+
+def _plot(args) -> int:
+    from .study.figures import plot_study
+
+    try:
+        plot_study(args.dir, fig_dir=args.out, kind=args.kind)
+    except (FileNotFoundError, ValueError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     return 0
 
 
@@ -84,7 +114,17 @@ def build_parser() -> argparse.ArgumentParser:
     u.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config key (repeatable)")
     u.add_argument("--restart", action="store_true", help="discard the results in --out and start over")
     u.add_argument("--no-progress", action="store_true", help="no progress bar")
+    u.add_argument("--full", action="store_true", help="the full-size sweep of the config's [sweep.full] table (GPU-sized)")
+    u.add_argument("--no-plots", action="store_true", help="skip the figures (draw them later with pushvs plot DIR)")
     u.set_defaults(func=_run)
+
+    from .study.config import FIGURE_KINDS
+
+    q = sub.add_parser("plot", help="redraw a sweep's figures and summary table from its saved results (nothing is rerun)")
+    q.add_argument("dir", help="a pushvs run output directory")
+    q.add_argument("--out", default=None, help="where to write the figures (default: DIR/figures)")
+    q.add_argument("--kind", choices=FIGURE_KINDS, default=None, help="figure kind (default: the run's sweep.figures)")
+    q.set_defaults(func=_plot)
     return p
 
 

@@ -48,6 +48,10 @@ __all__ = [
     "ConvergenceConfig",
     "CaseConfig",
     "load_config",
+    "variant_configs",
+    "config_from_dict",
+    "full_size",
+    "FIGURE_KINDS",
     "loads_config",
     "default_config",
     "apply_overrides",
@@ -293,7 +297,8 @@ class _Section:
                 try:
                     object.__setattr__(self, f.name, f.metadata["parse"](getattr(self, f.name)))
                 except _Invalid as e:
-                    raise _Invalid(e.reason, f.name) from None
+                    sub = e.key if e.key == f.name or e.key.startswith(f.name + ".") else f.name
+                    raise _Invalid(e.reason, sub) from None
             self._check()
         except _Invalid as e:
             p = f"{self._name}."
@@ -540,6 +545,85 @@ def _axes() -> Parser:
     return parse
 
 
+FIGURE_KINDS = ("auto", "pose_region", "camera", "friction", "gains", "rectifier", "noise")
+_VARIANT_NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.+-]*$")
+
+
+def _frozen(v: Any) -> Any:
+    """TOML value with lists as tuples (a frozen config holds no mutable values)."""
+    if isinstance(v, (list, tuple)):
+        return tuple(_frozen(x) for x in v)
+    if isinstance(v, dict):
+        return tuple((k, _frozen(x)) for k, x in v.items())
+    return v
+
+
+def _variants() -> Parser:
+    """``[sweep.variants]``: NAME = { "section.key" = value, ... }: each variant is the whole sweep
+    with these keys changed (non-sweepable keys too: rectifier.mode, control.choose_direction, ...).
+
+    Returned as a tuple of (name, ((key, value), ...)) in file order.  The keys
+    are checked here for shape; the values when the variant's config is built
+    (``variant_configs``), before any rollout runs."""
+
+    def parse(v):
+        if isinstance(v, tuple) and all(isinstance(a, tuple) and len(a) == 2 for a in v):
+            return v
+        if not isinstance(v, dict):
+            raise _Invalid(f"expected a table of variants (NAME = {{KEY = value, ...}}), got {_got(v)}")
+        out = []
+        for name, sets in v.items():
+            if not _VARIANT_NAME_RE.match(name):
+                raise _Invalid("a variant name is used as a directory name: letters, digits, _ . + - only", f"variants.{name}")
+            if not isinstance(sets, dict):
+                raise _Invalid(f"expected a table of KEY = value overrides, got {_got(sets)}", f"variants.{name}")
+            items = []
+            for key, val in sets.items():
+                if isinstance(val, dict):
+                    raise _Invalid("expected a value (a number, string, boolean or list), got a table", f"variants.{name}.{key}")
+                head = key.split(".", 1)[0].split("[", 1)[0]
+                if head == "sweep":
+                    raise _Invalid("a variant cannot change the sweep itself (its axes, samples or variants)", f"variants.{name}.{key}")
+                if head not in _TOP_KEYS or (head != "cases" and "." not in key):
+                    raise _Invalid(f"expected a key like section.key (sections: {_known(k for k in _TOP_KEYS if k != 'sweep')})",
+                                   f"variants.{name}.{key}")
+                items.append((key, _frozen(val)))
+            out.append((name, tuple(items)))
+        return tuple(out)
+
+    parse.expects = "a table of variants"
+    return parse
+
+
+_FULL_KEYS = ("samples", "chunk", "axes")
+
+
+def _full() -> Parser:
+    """``[sweep.full]``: the sweep at full (GPU) size, selected by ``pushvs run --full``: any of
+    samples, chunk and axes (axes given here replace the same keys' axes and add new ones)."""
+    samples, chunk, axes = _integer(gt=0), _integer(gt=0), _axes()
+
+    def parse(v):
+        if isinstance(v, tuple) and all(isinstance(a, tuple) and len(a) == 2 for a in v):
+            v = {k: (x if k != "axes" else x) for k, x in v}
+        if not isinstance(v, dict):
+            raise _Invalid(f"expected a table with any of {_known(_FULL_KEYS)}, got {_got(v)}")
+        out = []
+        for k in v:
+            if k not in _FULL_KEYS:
+                raise _Invalid(f"unknown key (known: {_known(_FULL_KEYS)})", f"full.{k}")
+        for k, p in (("samples", samples), ("chunk", chunk), ("axes", axes)):
+            if k in v:
+                try:
+                    out.append((k, p(v[k])))
+                except _Invalid as e:
+                    raise _Invalid(e.reason, f"full.{e.key}" if e.key else f"full.{k}") from None
+        return tuple(out)
+
+    parse.expects = "a table"
+    return parse
+
+
 @dataclass(frozen=True)
 class SweepConfig(_Section):
     """``[sweep]``: the rollouts of ``pushvs run``: every case times the grid of the grid axes times ``samples`` draws."""
@@ -549,6 +633,9 @@ class SweepConfig(_Section):
     samples: int = _f(1, _integer(gt=0), "", "draws of the distribution axes per grid point and case")
     chunk: int = _f(256, _integer(gt=0), "", "rollouts per chunk (one compiled call, one result file)")
     axes: tuple = _f((), _axes(), "", "the swept keys: KEY = [values] | {linspace = [lo, hi, n]} | {uniform = [lo, hi]} | {normal = [mean, std]}")
+    figures: str = _f("auto", _choice(*FIGURE_KINDS), "", "the figures `pushvs run` and `pushvs plot` draw: " + " | ".join(FIGURE_KINDS))
+    variants: tuple = _f((), _variants(), "", "[sweep.variants.NAME]: the sweep run again with these KEY = value changes, into OUT/NAME")
+    full: tuple = _f((), _full(), "", "[sweep.full]: samples / chunk / axes of the full-size sweep (`pushvs run --full`)")
 
 
 @dataclass(frozen=True)
@@ -871,6 +958,44 @@ def load_config(path: str | os.PathLike | None = None, overrides: Sequence[str] 
     return loads_config(text, file, overrides, validate=validate)
 
 
+def variant_configs(cfg: Config, file: str = "<config>") -> list[tuple[str | None, Config]]:
+    """[(name, config)] of the sweep's variants ([(None, cfg)] when it has none).
+
+    Each variant is cfg with ``sweep.variants`` emptied and the variant's
+    KEY = value changes applied like ``--set``; a bad key or value raises
+    ConfigError naming ``sweep.variants.NAME.KEY`` (call it before any work)."""
+    if not cfg.sweep.variants:
+        return [(None, cfg)]
+    out = []
+    for name, sets in cfg.sweep.variants:
+        raw = config_to_dict(cfg)
+        raw["sweep"]["variants"] = {}
+        try:
+            c = _finish(raw, file, [f"{k}={_toml_value(_plain(v))}" for k, v in sets], validate=True)
+        except ConfigError as e:
+            raise ConfigError(file, f"sweep.variants.{name}: {e.key}", e.reason) from None
+        out.append((name, c))
+    return out
+
+
+def full_size(cfg: Config) -> Config:
+    """cfg with ``[sweep.full]`` applied (samples, chunk; its axes replace or add to ``sweep.axes``)."""
+    full = dict(cfg.sweep.full)
+    sw = cfg.sweep
+    axes = dict((k, (kind, a)) for k, kind, a in sw.axes)
+    axes.update((k, (kind, a)) for k, kind, a in full.get("axes", ()))
+    new = dataclasses.replace(sw, samples=full.get("samples", sw.samples), chunk=full.get("chunk", sw.chunk),
+                              axes=tuple(sorted((k, kind, a) for k, (kind, a) in axes.items())))
+    return cfg.replace(sweep=new)
+
+
+def config_from_dict(d: dict, file: str = "<dict>") -> Config:
+    """The Config of a ``config_to_dict`` dict (e.g. the ``config`` of a run's manifest.json), not re-validated for visibility."""
+    import copy
+
+    return _finish(copy.deepcopy(d), file, (), validate=False)
+
+
 def apply_overrides(cfg: Config, overrides: Sequence[str], *, validate: bool = True) -> Config:
     """A copy of cfg with ``"KEY=VALUE"`` overrides applied (as in load_config)."""
     return _finish(config_to_dict(cfg), "<config>", overrides, validate)
@@ -893,6 +1018,11 @@ def config_to_dict(cfg: Config) -> dict:
         sec = getattr(cfg, name)
         out[name] = {f.name: _plain(getattr(sec, f.name)) for f in dataclasses.fields(sec) if getattr(sec, f.name) is not None}
     out["sweep"]["axes"] = {k: {kind: list(args)} for k, kind, args in cfg.sweep.axes}
+    out["sweep"]["variants"] = {name: {k: _plain(v) for k, v in sets} for name, sets in cfg.sweep.variants}
+    full = dict(cfg.sweep.full)
+    if "axes" in full:
+        full["axes"] = {k: {kind: list(args)} for k, kind, args in full["axes"]}
+    out["sweep"]["full"] = full
     out["cases"] = [{"name": c.name, "start": list(c.start)} for c in cfg.cases]
     return out
 
@@ -951,6 +1081,26 @@ def dump_toml(cfg: Config) -> str:
             for k, spec in d[name]["axes"].items():
                 (kind, args), = spec.items()
                 lines.append(f"{_toml_str(k)} = {{ {kind} = {_toml_value(args)} }}")
+            lines.append("")
+            lines.append("[sweep.variants]")
+            for vname, sets in d[name]["variants"].items():
+                lines.append("")
+                lines.append(f"[sweep.variants.{_toml_str(vname)}]")
+                for k, v in sets.items():
+                    lines.append(f"{_toml_str(k)} = {_toml_value(v)}")
+            full = d[name]["full"]
+            lines.append("")
+            lines.append("[sweep.full]")
+            if full:
+                for k in ("samples", "chunk"):
+                    if k in full:
+                        lines.append(f"{k} = {_toml_value(full[k])}")
+                if "axes" in full:
+                    lines.append("")
+                    lines.append("[sweep.full.axes]")
+                    for k, spec in full["axes"].items():
+                        (kind, args), = spec.items()
+                        lines.append(f"{_toml_str(k)} = {{ {kind} = {_toml_value(args)} }}")
     for c in d["cases"]:
         lines.append("")
         lines.append("[[cases]]")

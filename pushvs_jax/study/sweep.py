@@ -40,12 +40,13 @@ import numpy as np
 
 from .. import __version__
 from ..loop import batched_rollout
-from .config import Config, config_hash, config_to_dict
+from .config import Config, config_hash, config_to_dict, variant_configs
 from .experiment import params_from_config, settings_from_config
 
-__all__ = ["design", "run_sweep", "load_results", "Results", "RunDirConflict"]
+__all__ = ["design", "run_sweep", "run_study", "load_results", "load_study", "Results", "RunDirConflict"]
 
 MANIFEST = "manifest.json"
+STUDY = "study.json"
 CHUNKS = "chunks"
 
 
@@ -301,3 +302,42 @@ def load_results(out_dir) -> Results:
     res.manifest = manifest
     res.timings = {"chunk_wall_s": np.asarray(walls), "total_wall_s": float(np.sum(walls)), "compile_s": comp}
     return res
+
+
+def run_study(cfg: Config, out_dir, *, file: str = "<config>", restart: bool = False, progress: bool = True,
+              max_chunks: int | None = None, devices=None, log=print) -> Path:
+    """``run_sweep`` for a config with or without ``[sweep.variants]``; returns the directory.
+
+    Without variants the run is ``out_dir`` itself.  With variants each is a
+    run in ``out_dir/NAME`` and ``out_dir/study.json`` lists them; every
+    variant's config is built (and validated) before the first rollout.
+    """
+    out = Path(out_dir)
+    variants = variant_configs(cfg, file)
+    if variants[0][0] is None:
+        return run_sweep(cfg, out, restart=restart, progress=progress, max_chunks=max_chunks, devices=devices, log=log)
+    if (out / MANIFEST).exists() and not restart:
+        raise RunDirConflict(f"{out} holds a single run, this config has variants; use another --out or --restart")
+    study = out / STUDY
+    doc = {"config_hash": config_hash(cfg), "config": config_to_dict(cfg), "variants": [n for n, _ in variants],
+           "figures": cfg.sweep.figures}
+    if study.exists() and not restart:
+        old = json.loads(study.read_text())
+        if old.get("config_hash") != doc["config_hash"]:
+            raise RunDirConflict(f"{out} holds a study of a different config (hash {old.get('config_hash', '?')[:12]}, "
+                                 f"this one {doc['config_hash'][:12]}); use another --out or --restart to start over")
+    out.mkdir(parents=True, exist_ok=True)
+    _atomic_json(study, doc)
+    for i, (name, vcfg) in enumerate(variants):
+        log(f"variant {i + 1}/{len(variants)}: {name}")
+        run_sweep(vcfg, out / name, restart=restart, progress=progress, max_chunks=max_chunks, devices=devices, log=log)
+    return out
+
+
+def load_study(out_dir) -> dict:
+    """{variant name: Results} of a ``run_study`` directory ({None: Results} for a single run)."""
+    out = Path(out_dir)
+    if (out / STUDY).exists():
+        doc = json.loads((out / STUDY).read_text())
+        return {name: load_results(out / name) for name in doc["variants"]}
+    return {None: load_results(out)}
