@@ -90,6 +90,7 @@ class RolloutParams(NamedTuple):
     box: jax.Array  # (3,) box size (m): width (body x), depth (body y), height
     max_speed: jax.Array  # robots' speed limit (m/s)
     max_turn: jax.Array  # robots' turn-rate limit (rad/s)
+    marker_noise_px: jax.Array | None = None  # pixel noise std of the robots' markers (px); None: noise_px
 
 
 class Summary(NamedTuple):
@@ -267,7 +268,7 @@ def rollout(params: RolloutParams, settings: LoopSettings):
         robots = plant.robot_poses(pstate)
         rear, front = robot_markers_world(robots, settings.marker_height, settings.marker_spacing)
         mpx, mvis = project(cam, jnp.concatenate([rear, front]))
-        mpx = add_pixel_noise(km, mpx, p.noise_px)
+        mpx = add_pixel_noise(km, mpx, p.noise_px if p.marker_noise_px is None else p.marker_noise_px)
         out = observe(target_px, px, rect, mode, delta, frame_gate=settings.frame_gate, hold_gate=settings.hold_gate)
         st = out.state
         mq = normalise_points(nrm, jnp.where(jnp.isfinite(mpx), mpx, 0.0))

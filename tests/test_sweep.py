@@ -142,3 +142,32 @@ def test_sharded_on_4_cpu_devices_matches_one_device(tmp_path):
             np.testing.assert_allclose(res4[k], res1[k], rtol=1e-9, atol=1e-12, err_msg=k)
         else:
             np.testing.assert_array_equal(res4[k], res1[k], err_msg=k)
+
+
+def test_marker_noise_is_separate_from_feature_noise(tmp_path):
+    """camera.marker_noise_px noises the robots' markers alone: with it at 0 the markers are exact
+    and the run equals one with feature noise only; sweeping it changes the outcome."""
+    text = """
+[run]
+horizon_s = 6.0
+dtype = "float64"
+[camera]
+noise_px = 0.0
+[sweep]
+chunk = 4
+[sweep.axes]
+"camera.marker_noise_px" = [0.0, 3.0]
+[[cases]]
+start = [2.0, -11.0, 0.0]
+"""
+    run_sweep(loads_config(text), tmp_path / "m", progress=False, log=lambda *a: None)
+    r = load_results(tmp_path / "m")
+    plain = tmp_path / "p"
+    run_sweep(loads_config(text.replace('"camera.marker_noise_px" = [0.0, 3.0]', '"gains.k_alpha" = [0.65]')), plain,
+              progress=False, log=lambda *a: None)
+    p = load_results(plain)
+    # marker noise 0 and feature noise 0: the noise-free rollout, to the last bit
+    assert r["final_pos_err"][0] == p["final_pos_err"][0] and r["max_drift"][0] == p["max_drift"][0]
+    # 3 px on the markers (0.2 m apart) alone makes the robots' headings, hence the contacts' drift, differ
+    assert r["max_drift"][1] != r["max_drift"][0]
+    assert r["final_ori_err"][1] != r["final_ori_err"][0]

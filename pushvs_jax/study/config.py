@@ -367,6 +367,8 @@ class CameraConfig(_Section):
     k1: float = _f(0.0, _number(), "", "radial distortion coefficient of r^2")
     k2: float = _f(0.0, _number(), "", "radial distortion coefficient of r^4")
     noise_px: float = _f(0.0, _number(ge=0), "px", "standard deviation of Gaussian pixel noise")
+    marker_noise_px: float | None = _f(None, _optional(_number(ge=0)), "px",
+                                       "pixel noise of the robots' markers alone (default: noise_px)")
 
     @property
     def cx_px(self) -> float:
@@ -497,7 +499,7 @@ class ConvergenceConfig(_Section):
 SWEEP_KEYS = (
     "start.x", "start.y", "start.theta_deg",
     "camera.eye.x", "camera.eye.y", "camera.eye.z", "camera.target.x", "camera.target.y", "camera.target.z",
-    "camera.focal_px", "camera.cx", "camera.cy", "camera.k1", "camera.k2", "camera.noise_px",
+    "camera.focal_px", "camera.cx", "camera.cy", "camera.k1", "camera.k2", "camera.noise_px", "camera.marker_noise_px",
     "object.mu_c", "object.mu_f", "object.mass", "object.size.x", "object.size.y", "object.size.z",
     "gains.k_rho", "gains.k_alpha", "gains.k_phi", "gains.k_omega",
     "robots.max_speed", "robots.max_turn_rate",

@@ -99,6 +99,7 @@ def params_from_config(cfg: Config) -> RolloutParams:
         box=stack(jnp.asarray(cfg.object.size)),
         max_speed=stack(cfg.robots.max_speed),
         max_turn=stack(cfg.robots.max_turn_rate),
+        marker_noise_px=None if cfg.camera.marker_noise_px is None else stack(cfg.camera.marker_noise_px),
     )
 
 

@@ -15,7 +15,9 @@ Kinds (``sweep.figures``) and the axes each one reads:
 * ``camera``: success and final error over (camera.eye.z, camera.target.y),
   one column per camera.focal_px, with the camera's tilt drawn as contours.
 * ``friction``: outcome over (object.mu_f, object.mu_c), one panel per case,
-  with μ_c = tan|δ| (the friction-cone limit of the chosen pushing direction).
+  with μ_c = tan|δ| for the direction (22) chooses where the cones do not bind
+  (the largest μ_c): below it that direction is outside the contacts'
+  friction cones and is clipped to them.
 * ``gains``: success over (gains.k_alpha, gains.k_phi), one panel per
   gains.k_rho, with the regions where (19), (20), (25), (26) hold as the paper
   prints them and as corrected (docs/conditions.md), and the grid cells where
@@ -327,7 +329,10 @@ def _friction(studies, cfg):
                 mask = res["case"] == c
                 xs, ys, cells, codes = _outcome_map(axs[c], res, "object.mu_f", "object.mu_c", mask)
                 seen.extend(codes.ravel())
-                d = np.abs(np.asarray(res["delta"][mask], float))
+                # (22)'s direction where the cones do not bind (the largest mu_c): below
+                # mu_c = tan|delta| it lies outside the friction cone and is clipped to it.
+                top = mask & np.isclose(res["object.mu_c"], ys[-1])
+                d = np.abs(np.asarray(res["delta"][top], float))
                 d = d[np.isfinite(d)]
                 if len(d):
                     mu_lim = math.tan(float(np.median(d)))
@@ -343,7 +348,7 @@ def _friction(studies, cfg):
                                      "dominant_share": share})
             axs[0].set_ylabel(_label("object.mu_c"))
             handles = _outcome_legend(fig, seen)
-            handles.append(Line2D([], [], color="k", lw=0.8, ls="--", label=r"$\mu_c = \tan|\delta|$ (cone limit)"))
+            handles.append(Line2D([], [], color="k", lw=0.8, ls="--", label=r"$\mu_c = \tan|\delta_{(22)}|$: below, (22) is clipped to the cone"))
             fig.legend(handles=handles, loc="outside lower center", ncols=min(4, len(handles)))
         figs.append((fig, "friction" + (f"_{name}" if name else "")))
     return figs, rows_tab

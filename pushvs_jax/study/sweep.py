@@ -96,7 +96,7 @@ def _params_for_rows(cfg: Config, base, keys, values, case_idx, rows):
         if f"object.size.{ax}" in v:
             box = box.at[:, j].set(v[f"object.size.{ax}"])
     camera = p.camera
-    cam_keys = [k for k in v if k.startswith("camera.") and k != "camera.noise_px"]
+    cam_keys = [k for k in v if k.startswith("camera.") and k not in ("camera.noise_px", "camera.marker_noise_px")]
     if cam_keys:
         c = cfg.camera
         n = len(rows)
@@ -119,6 +119,7 @@ def _params_for_rows(cfg: Config, base, keys, values, case_idx, rows):
         noise_px=v.get("camera.noise_px", p.noise_px), mu_c=v.get("object.mu_c", p.mu_c), mu_f=v.get("object.mu_f", p.mu_f),
         mass=v.get("object.mass", p.mass), max_speed=v.get("robots.max_speed", p.max_speed),
         max_turn=v.get("robots.max_turn_rate", p.max_turn),
+        marker_noise_px=v.get("camera.marker_noise_px", p.marker_noise_px),
     )
 
 
