@@ -548,7 +548,7 @@ def _axes() -> Parser:
 
 
 FIGURE_KINDS = ("auto", "pose_region", "camera", "friction", "gains", "rectifier", "noise")
-_VARIANT_NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.+-]*$")
+_VARIANT_NAME_RE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_+-]*$")
 
 
 def _frozen(v: Any) -> Any:
@@ -576,7 +576,7 @@ def _variants() -> Parser:
         out = []
         for name, sets in v.items():
             if not _VARIANT_NAME_RE.match(name):
-                raise _Invalid("a variant name is used as a directory name: letters, digits, _ . + - only", f"variants.{name}")
+                raise _Invalid("a variant name is used as a directory name: letters, digits, _ + - only (no dots: TOML would read a.b as a table in a table)", f"variants.{name}")
             if not isinstance(sets, dict):
                 raise _Invalid(f"expected a table of KEY = value overrides, got {_got(sets)}", f"variants.{name}")
             items = []
