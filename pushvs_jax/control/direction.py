@@ -78,7 +78,12 @@ def choose_direction(
     def value(delta):
         return lyapunov_value(k_rho, k_phi, rho_bar, _wrap(alpha0_bar + delta), phi_bar)
 
-    m = jax.vmap(margin)(grid)
+    # The constraints' work per grid point is ~10^3 values (cone_margin's candidates),
+    # so a batch of B rollouts would hold B x n_grid x 10^3 of them at once: at B ~ 2700
+    # more than 2^32 elements, which one XLA GPU build was seen to compute wrongly
+    # (rows past that index got garbage), and ~17 GB besides.  Mapping over the grid
+    # in blocks keeps the intermediate at B x 16 x 10^3.
+    m = jax.lax.map(margin, grid, batch_size=16) if constraints else jax.vmap(margin)(grid)
     v = jax.vmap(value)(grid)
     ok = m >= 0
     feasible = jnp.any(ok)

@@ -21,7 +21,8 @@ Kinds (``sweep.figures``) and the axes each one reads:
 * ``gains``: success over (gains.k_alpha, gains.k_phi), one panel per
   gains.k_rho, with the regions where (19), (20), (25), (26) hold as the paper
   prints them and as corrected (docs/conditions.md), and the grid cells where
-  map and conditions disagree marked.
+  map and the corrected conditions disagree marked (a cell "succeeds" when at
+  least half of its rollouts converge).
 * ``rectifier``: success and final error against camera.noise_px, one line
   per variant (rectifier mode) and camera.focal_px (the object's size in the
   image, in px, is computed from the camera).
@@ -407,10 +408,16 @@ def _gains(studies, cfg):
                     ok_an = grid > 0
                     counts[lab] = (int(np.sum(ok_an & ~ok_emp)), int(np.sum(~ok_an & ok_emp)), int(ok_an.size))
                 ok_an = coc > 0
-                J, I = np.nonzero(ok_an & ~ok_emp)
-                ax.plot(xs[I], ys[J], "x", color="#D55E00", ms=5, mew=1.4, path_effects=halo)
-                J, I = np.nonzero(~ok_an & ok_emp)
-                ax.plot(xs[I], ys[J], "o", mfc="k", mec="w", ms=3.2, mew=0.6)
+                if succ.size <= 400:  # a coarse grid: one marker per disagreeing cell
+                    J, I = np.nonzero(ok_an & ~ok_emp)
+                    ax.plot(xs[I], ys[J], "x", color="#D55E00", ms=5, mew=1.4, path_effects=halo)
+                    J, I = np.nonzero(~ok_an & ok_emp)
+                    ax.plot(xs[I], ys[J], "o", mfc="k", mec="w", ms=3.2, mew=0.6)
+                else:  # a fine grid: hatch the disagreeing regions
+                    ax.pcolor(_edges(xs), _edges(ys), np.ma.masked_where(~(ok_an & ~ok_emp), succ), hatch="xxxx",
+                              facecolor="none", edgecolor="#D55E00", lw=0)
+                    ax.pcolor(_edges(xs), _edges(ys), np.ma.masked_where(~(~ok_an & ok_emp), succ), hatch="....",
+                              facecolor="none", edgecolor="k", lw=0)
                 ax.set_title(rf"$k_\rho = {kr:g}$ 1/s")
                 ax.set_xlabel(_label("gains.k_alpha"))
                 ax.set_xlim(_edges(xs)[[0, -1]])
@@ -426,10 +433,15 @@ def _gains(studies, cfg):
             axs[0].set_ylabel(_label("gains.k_phi"))
             fig.colorbar(mesh, ax=axs, label="success rate", shrink=0.9)
             handles = [Line2D([], [], color="k", lw=1.1, label="(19), (20), (25), (26) as printed hold inside"),
-                       Line2D([], [], color="#D55E00", lw=1.1, ls="--", label="corrected conditions hold inside"),
-                       Line2D([], [], ls="none", marker="x", color="#D55E00", mew=1.4,
-                              label="corrected hold, map fails (optimistic)"),
-                       Line2D([], [], ls="none", marker="o", mfc="k", mec="w", label="corrected fail, map succeeds (conservative)")]
+                       Line2D([], [], color="#D55E00", lw=1.1, ls="--", label="corrected conditions hold inside")]
+            if succ.size <= 400:
+                handles += [Line2D([], [], ls="none", marker="x", color="#D55E00", mew=1.4,
+                                   label="corrected hold, map fails (optimistic)"),
+                            Line2D([], [], ls="none", marker="o", mfc="k", mec="w",
+                                   label="corrected fail, map succeeds (conservative)")]
+            else:
+                handles += [Patch(facecolor="w", edgecolor="#D55E00", hatch="xxxx", label="corrected hold, map fails (optimistic)"),
+                            Patch(facecolor="w", edgecolor="k", hatch="....", label="corrected fail, map succeeds (conservative)")]
             fig.legend(handles=handles, loc="outside lower center", ncols=2)
         figs.append((fig, "gains" + (f"_{name}" if name else "")))
     return figs, rows_tab
