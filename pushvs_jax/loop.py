@@ -18,7 +18,8 @@ import jax
 import jax.numpy as jnp
 
 from .control import Gains, angular_speed_margin, choose_direction, cone_margin, object_command, pushing_points
-from .control import contact_keeping_speeds, limit_curvature, robot_speeds, robot_turn_rates
+from .control import contact_keeping_speeds, limit_curvature, pivot_estimate, reference_point_state, robot_speeds, robot_turn_rates
+from .control import update_pivot_estimate
 from .failures import Failure
 from .sim.camera import Camera, add_pixel_noise, project
 from .sim.ideal import IdealState, faces_of, ideal_step, robot_poses
@@ -58,6 +59,10 @@ class LoopSettings:
     feedforward: bool = False  # the object's omega fed forward into (28)
     max_curvature: float = 0.0  # rad per object size L: |omega| <= max_curvature * v (0: off, the paper's law)
     contact_speeds: str = "paper"  # "paper": (27); "normal": match each contact's normal velocity (law.contact_keeping_speeds)
+    reference_point: str = "centroid"  # the law steers "centroid" G (the paper), "contact_line" P = G + r_cy d, or "estimated" (law.reference_point_state, law.update_pivot_estimate)
+    pivot_prior: float = 0.05  # rad: "estimated" starts at the contact line with the weight of this much turning
+    pivot_forget: float = 0.97  # per camera frame: "estimated" forgets older motion (recursive least squares)
+    ideal_pivot: str = "centroid"  # the ideal plant's non-holonomic point: "centroid" (the paper's (15)) or "contact_line"
     frame_gate: float = 0.2
     hold_gate: float = 0.5
     rho_frac: float = 0.01  # converged: rho < rho_frac * rho_0 ...
@@ -147,11 +152,15 @@ class Plant(NamedTuple):
 def ideal_plant(p: "RolloutParams", settings: "LoopSettings", start, delta, pp_true, faces) -> Plant:
     state0 = IdealState(pose=start, heading=jnp.full((2,), start[2] + delta), r=pp_true.r)
     r0 = pp_true.r
+    if settings.ideal_pivot not in ("centroid", "contact_line"):
+        raise ValueError(f"unknown ideal_pivot {settings.ideal_pivot!r}; choose 'centroid' or 'contact_line'")
 
     def step(state, speed, turn):
         def sub(c, _):
             pl, onf = c
-            nxt, info = ideal_step(pl, delta, speed, turn, faces, settings.dt)
+            # The non-holonomic point: G (the paper's (15)) or the line of the two (current) contacts.
+            pivot = jnp.mean(pl.r[:, 1]) if settings.ideal_pivot == "contact_line" else 0.0
+            nxt, info = ideal_step(pl, delta, speed, turn, faces, settings.dt, pivot_y=pivot)
             return (nxt, onf & info.on_face), None
 
         (state_n, on_face), _ = jax.lax.scan(sub, (state, jnp.ones((2,), bool)), None, length=settings.substeps)
@@ -245,6 +254,14 @@ def rollout(params: RolloutParams, settings: LoopSettings):
     feasible0 = dir_ok & pp_bar.feasible & pp_true.feasible
     faces = faces_of(poly_true, pp_true.edges, delta)
     r_bar_x = pp_bar.r[:, 0]
+    if settings.reference_point not in ("centroid", "contact_line", "estimated"):
+        raise ValueError(f"unknown reference_point {settings.reference_point!r}; choose 'centroid', 'contact_line' or 'estimated'")
+    # The law's reference point on the object, P = G + r_cy d (motion frame, units of L): 0 is G.
+    r_cy = jnp.mean(pp_bar.r[:, 1]) if settings.reference_point != "centroid" else jnp.zeros((), dt_)
+    # "estimated": least-squares sums (sum u dphi, sum dphi^2) of the object's sideways motion u against its turn,
+    # started at the contact line with the weight of pivot_prior rad of turning (law.update_pivot_estimate).
+    w0 = jnp.asarray(settings.pivot_prior**2, dt_)
+    piv0 = jnp.stack([r_cy * w0, w0])
     # The contacts' inward normals in the motion frame (x right of d, y along d).
     d_hat = jnp.stack([-jnp.sin(delta), jnp.cos(delta)])
     e_hat = jnp.stack([d_hat[1], -d_hat[0]])
@@ -259,7 +276,7 @@ def rollout(params: RolloutParams, settings: LoopSettings):
         return jnp.stack([rho, wrap(pose[2] + delta - beta), wrap(pose[2])])
 
     def frame(carry, key):
-        (pstate, rect, alive, failure, t_fail, conv, t_conv, acc, n_degen, n_pull, i) = carry
+        (pstate, rect, alive, failure, t_fail, conv, t_conv, acc, n_degen, n_pull, i, piv) = carry
         t = i.astype(dt_) * settings.camera_dt
         ko, km = jax.random.split(key)
         pose = plant.object_pose(pstate)
@@ -270,6 +287,17 @@ def rollout(params: RolloutParams, settings: LoopSettings):
         mpx = add_pixel_noise(km, mpx, p.noise_px)
         out = observe(target_px, px, rect, mode, delta, frame_gate=settings.frame_gate, hold_gate=settings.hold_gate)
         st = out.state
+        if settings.reference_point == "estimated":
+            sums, prev_pos, prev_phi, have_prev = piv
+            ok_prev = have_prev & (out.status == VisionStatus.OK)
+            sums = jnp.where(ok_prev, update_pivot_estimate(sums, prev_pos, prev_phi, st.position, st.phi_bar, delta,
+                                                                 settings.pivot_forget, piv0), sums)
+            p_cy = pivot_estimate(sums)
+        else:
+            p_cy = r_cy
+        if settings.reference_point != "centroid":
+            rho_p, alpha_p, phi_p, psi_p = reference_point_state(st.position, st.phi_bar, delta, p_cy)
+            st = st._replace(rho_bar=rho_p, alpha_bar=alpha_p, phi_bar=phi_p, psi_bar=psi_p)
         mq = normalise_points(nrm, jnp.where(jnp.isfinite(mpx), mpx, 0.0))
         heading_bar = heading_from_markers(tq, out.rectifier.T, mq[:2], mq[2:])
         theta_bar = st.phi_bar + delta
@@ -343,7 +371,10 @@ def rollout(params: RolloutParams, settings: LoopSettings):
             contact=jnp.stack([on_face[0], on_face[1]]) & act, valid=act, features_px=px,
             marker_px=jnp.stack([mpx[:2], mpx[2:]], axis=1),
         )
-        carry = (pstate_n, out.rectifier, alive, failure, t_fail, conv, t_conv, acc, n_degen, n_pull, i + 1)
+        if settings.reference_point == "estimated":
+            # Only frames in which the robots pushed count: the next frame's motion is theirs.
+            piv = (sums, st.position, st.phi_bar, act & ~degenerate)
+        carry = (pstate_n, out.rectifier, alive, failure, t_fail, conv, t_conv, acc, n_degen, n_pull, i + 1, piv)
         return carry, rec
 
     nan = jnp.array(jnp.nan, dt_)
@@ -353,7 +384,7 @@ def rollout(params: RolloutParams, settings: LoopSettings):
     fail0 = jnp.where(jnp.all(target_vis) & jnp.all(vis0), fail0, jnp.int32(Failure.OUT_OF_VIEW))
     fail0 = jnp.where(jnp.all(jnp.isfinite(start)), fail0, jnp.int32(Failure.NUMERICAL))
     carry0 = (plant.state0, rect, fail0 == Failure.NONE, fail0, jnp.where(fail0 == Failure.NONE, nan, 0.0), jnp.array(False), nan,
-              acc0, jnp.int32(0), jnp.int32(0), jnp.int32(0))
+              acc0, jnp.int32(0), jnp.int32(0), jnp.int32(0), (piv0, jnp.zeros(2, dt_), jnp.zeros((), dt_), jnp.array(False)))
     keys = jax.random.split(k_run, settings.n_frames)
     R = settings.record_every
     if R > 0:
@@ -368,7 +399,7 @@ def rollout(params: RolloutParams, settings: LoopSettings):
     else:
         carry, _ = jax.lax.scan(lambda c, k: (frame(c, k)[0], None), carry0, keys)
         traj = None
-    (pstate, rect, alive, failure, t_fail, conv, t_conv, acc, _, _, _) = carry
+    (pstate, rect, alive, failure, t_fail, conv, t_conv, acc, _, _, _, _) = carry
     failure = jnp.where((failure == Failure.NONE) & ~conv, jnp.int32(Failure.NOT_CONVERGED), failure)
     ts = true_state(plant.object_pose(pstate))
     summary = Summary(

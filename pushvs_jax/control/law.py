@@ -42,6 +42,9 @@ __all__ = [
     "contact_keeping_speeds",
     "limit_curvature",
     "robot_turn_rates",
+    "reference_point_state",
+    "update_pivot_estimate",
+    "pivot_estimate",
 ]
 
 
@@ -103,6 +106,77 @@ def object_command(gains: Gains, rho_bar, alpha_bar, phi_bar):
     v = k_rho * rho_bar * jnp.cos(alpha_bar)
     omega = k_phi * phi_bar - k_alpha * alpha_bar
     return v, omega
+
+
+def reference_point_state(position, phi_bar, delta, r_cy):
+    """(ρ̄, ᾱ, φ̄, ψ̄) of eq. (16) for the object's point P = G + r_cy d instead of G.
+
+    The paper's model (15) is a unicycle about the centre G.  A pushed object
+    whose contacts stick moves like a unicycle about a point behind G: the
+    pushers hold its contact line sideways (docs/mjx_plant.md, "The paper's
+    pushes on the MJX plant").  This gives the law the state of the point
+    ``P = G + r_cy d`` (d the motion direction, r_cy < 0 behind G, e.g. the
+    mean y-offset of the two pushing points in the motion frame) relative to
+    the same body-fixed point of the target pose, ``P* = r_cy d(δ)``.  Then
+    (17)-(18) steer P; the robots' speeds (27) use offsets measured from P,
+    whose x-components are those measured from G, so ``robot_speeds`` takes
+    the same r_x.  ``r_cy = 0`` gives the centroid's state exactly.
+
+    ``position``: (2,) G in the target frame (units of L, ``ImageState.position``);
+    ``phi_bar``: the object's orientation error; ``delta``: the motion
+    direction in the object; ``r_cy``: in units of L.  Image quantities only.
+    The bearing is measured like θ, as in ``vision.state.image_state``:
+    ᾱ = θ − β with θ = φ̄ + δ.  At ρ̄ = 0, ᾱ = 0.
+    """
+    position = _shaped("position", position, (2,))
+    phi_bar = _scalar("phi_bar", phi_bar)
+    delta = _scalar("delta", delta)
+    r_cy = _scalar("r_cy", r_cy)
+    theta = phi_bar + delta
+    d = jnp.stack([-jnp.sin(theta), jnp.cos(theta)])
+    d_t = jnp.stack([-jnp.sin(delta), jnp.cos(delta)])
+    rel = position + r_cy * (d - d_t)
+    rho2 = jnp.sum(rel * rel)
+    tiny = 1e6 * jnp.finfo(rel.dtype).eps ** 2
+    has = rho2 > tiny
+    rho = jnp.sqrt(jnp.where(has, rho2, 1.0)) * has
+    beta = jnp.arctan2(jnp.where(has, rel[0], 0.0), jnp.where(has, -rel[1], 1.0))
+    alpha = jnp.where(has, wrap_angle(theta - beta), 0.0)
+    psi = wrap_angle(phi_bar - alpha)
+    return rho, alpha, phi_bar, psi
+
+
+def update_pivot_estimate(sums, prev_position, prev_phi, position, phi_bar, delta, forget=1.0, prior=None,
+                          turn_scale=0.005):
+    """Add one camera frame's motion to the least-squares estimate of the object's non-holonomic point.
+
+    A rigid object whose point P = G + p d moves along d has, at G, the
+    sideways velocity ``p ω`` (to the right of d, x of the motion frame).
+    Over a frame, G's displacement across d is u ≈ p Δφ; the estimate is
+    p = Σ u Δφ / Σ Δφ² (``pivot_estimate``).  ``sums`` (2,) = (Σ u Δφ, Σ Δφ²),
+    positions (2,) in the target frame (units of L) and angles from two
+    consecutive images: image quantities only.  ``forget`` ≤ 1 discounts
+    the past sums per frame (recursive least squares with forgetting) toward
+    ``prior`` (sums that are never forgotten; None: toward 0), in proportion
+    to how much the object turned, Δφ² / (Δφ² + turn_scale²): a frame without
+    turning carries no information and forgets nothing.  Returns the new sums.
+    """
+    sums = _shaped("sums", sums, (2,))
+    prev_position = _shaped("prev_position", prev_position, (2,))
+    position = _shaped("position", position, (2,))
+    dphi = wrap_angle(_scalar("phi_bar", phi_bar) - _scalar("prev_phi", prev_phi))
+    theta = prev_phi + 0.5 * dphi + delta
+    x_hat = jnp.stack([jnp.cos(theta), jnp.sin(theta)])
+    u = jnp.sum((position - prev_position) * x_hat)
+    base = jnp.zeros_like(sums) if prior is None else _shaped("prior", prior, (2,))
+    lam = 1.0 - (1.0 - forget) * dphi * dphi / (dphi * dphi + turn_scale * turn_scale)
+    return base + lam * (sums - base) + jnp.stack([u * dphi, dphi * dphi])
+
+
+def pivot_estimate(sums):
+    """The estimated motion-frame y of the non-holonomic point (units of L) from ``update_pivot_estimate``'s sums."""
+    sums = _shaped("sums", sums, (2,))
+    return sums[0] / jnp.maximum(sums[1], jnp.finfo(sums.dtype).tiny)
 
 
 def limit_curvature(omega, v, max_curvature):

@@ -84,8 +84,15 @@ class StepInfo(NamedTuple):
     on_face: jax.Array  # (2,) contacts still on their faces
 
 
-def ideal_step(state: IdealState, delta, speed, turn, faces: Faces, dt) -> tuple[IdealState, StepInfo]:
-    """Advance the plant by dt under robot speeds ``speed`` (2,) and turn rates ``turn`` (2,)."""
+def ideal_step(state: IdealState, delta, speed, turn, faces: Faces, dt, pivot_y=0.0) -> tuple[IdealState, StepInfo]:
+    """Advance the plant by dt under robot speeds ``speed`` (2,) and turn rates ``turn`` (2,).
+
+    ``pivot_y`` (m): the motion-frame y of the object's non-holonomic point P = G + pivot_y d,
+    the point that moves along d (0: G, the paper's (15); the mean of ``state.r[:, 1]``: the
+    contact line, where sticking pushers hold the object sideways).  G then moves sideways at
+    pivot_y * omega (to the right of d), and the material points under contacts on that line
+    have no sideways velocity.
+    """
     theta_m = state.pose[2] + delta
     e = state.heading - theta_m
     u = speed * jnp.cos(e)
@@ -94,12 +101,15 @@ def ideal_step(state: IdealState, delta, speed, turn, faces: Faces, dt) -> tuple
     span = jnp.where(jnp.abs(span) > 1e-9, span, 1e-9)
     w_o = (u[1] - u[0]) / span
     v_o = u[0] - r[0, 0] * w_o
+    pivot_y = jnp.asarray(pivot_y, r.dtype)
     mid = theta_m + 0.5 * w_o * dt
-    pos = state.pose[:2] + v_o * direction(mid) * dt
+    d_mid = direction(mid)
+    e_mid = jnp.stack([d_mid[1], -d_mid[0]])  # x of the motion frame (right of d)
+    pos = state.pose[:2] + (v_o * d_mid + pivot_y * w_o * e_mid) * dt
     pose = jnp.concatenate([pos, state.pose[2:] + w_o * dt])
     # Contact drift: relative velocity of each robot w.r.t. the material point under it.
     v_robot = speed[:, None] * jnp.stack([-jnp.sin(e), jnp.cos(e)], axis=1)
-    v_point = jnp.stack([-w_o * r[:, 1], v_o + w_o * r[:, 0]], axis=1)
+    v_point = jnp.stack([-w_o * (r[:, 1] - pivot_y), v_o + w_o * r[:, 0]], axis=1)
     slide = jnp.sum((v_robot - v_point) * faces.t, axis=1)
     r_new = r + (slide * dt)[:, None] * faces.t
     s = jnp.sum((r_new - faces.a) * faces.t, axis=1)

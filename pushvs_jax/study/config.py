@@ -471,6 +471,8 @@ class ControlConfig(_Section):
     cone_safety_deg: float = _f(2.0, _number(ge=0, lt=90), "deg", "the direction choice keeps this far inside the contacts' friction cones, in [0, 90)")
     max_curvature: float = _f(0.0, _number(ge=0), "rad/L", "clip the object's turn rate to |omega| <= max_curvature * v (per object size L); 0 = off, the paper's law")
     contact_speeds: str = _f("paper", _choice("paper", "normal"), "", "robot speeds: \"paper\" = (27); \"normal\" = match each contact's normal velocity (keeps off-normal pushes in contact)")
+    reference_point: str = _f("centroid", _choice("centroid", "contact_line", "estimated"), "", "the object point the law (17)-(18) steers: \"centroid\" = G (the paper); \"contact_line\" = on the line of the two pushing points; \"estimated\" = the point without sideways motion, estimated from the image (starts at the contact line)")
+    ideal_pivot: str = _f("centroid", _choice("centroid", "contact_line"), "", "the ideal plant's non-holonomic point: \"centroid\" = G (the paper's (15)); \"contact_line\" = on the line of the two contacts (as sticking contacts make it)")
 
     def _check(self):
         if self.k_min > self.k_max:
