@@ -214,3 +214,75 @@ def test_limit_curvature():
     assert float(g) == pytest.approx(1.0)
     with pytest.raises(ValueError, match="omega"):
         limit_curvature(jnp.ones(2), 1.0, 0.3)
+
+
+# --------------------------------------------------------------------------
+# reference point on the contact line, and its estimate from the image motion
+# --------------------------------------------------------------------------
+
+from pushvs_jax.control.law import pivot_estimate, reference_point_state, update_pivot_estimate  # noqa: E402
+from pushvs_jax.vision.state import image_state  # noqa: E402
+
+
+def _dir(th):
+    return np.array([-math.sin(th), math.cos(th)])
+
+
+@pytest.mark.parametrize("pose", [(1.3, -4.0, 0.4), (-2.0, -3.0, -0.9), (0.2, 0.1, 0.05)])
+@pytest.mark.parametrize("delta", [0.0, 0.3, -0.5])
+def test_reference_point_state_is_the_state_of_the_shifted_point(pose, delta):
+    pos, phi = np.array(pose[:2]), pose[2]
+    # r_cy = 0: the centroid's state, as image_state computes it from points.
+    sq = np.array([[-0.5, -0.4], [0.5, -0.4], [0.5, 0.4], [-0.5, 0.4]]) / math.sqrt(0.8)
+    c, s = math.cos(phi), math.sin(phi)
+    cur = sq @ np.array([[c, -s], [s, c]]).T + pos
+    st = image_state(jnp.asarray(sq), jnp.asarray(cur), jnp.eye(3), delta)
+    rho, alpha, phi_out, psi = reference_point_state(st.position, st.phi_bar, delta, 0.0)
+    np.testing.assert_allclose([rho, alpha, phi_out, psi], [st.rho_bar, st.alpha_bar, st.phi_bar, st.psi_bar], atol=1e-12)
+    # r_cy != 0: rho and the bearing of P = G + r_cy d relative to P* = r_cy d(delta), by hand.
+    r_cy = -0.45
+    p = pos + r_cy * _dir(phi + delta) - r_cy * _dir(delta)
+    rho, alpha, phi_out, psi = reference_point_state(jnp.asarray(pos), phi, delta, r_cy)
+    beta = math.atan2(p[0], -p[1])
+    assert float(rho) == pytest.approx(np.linalg.norm(p), abs=1e-12)
+    assert float(alpha) == pytest.approx(float(wrap_angle(phi + delta - beta)), abs=1e-12)
+    assert float(phi_out) == phi
+    assert float(psi) == pytest.approx(float(wrap_angle(phi - alpha)), abs=1e-12)
+
+
+def test_reference_point_state_at_the_target_and_smooth():
+    rho, alpha, _, _ = reference_point_state(jnp.zeros(2), 0.0, 0.3, -0.45)
+    assert float(rho) == 0.0 and float(alpha) == 0.0
+    g = jax.grad(lambda x: reference_point_state(jnp.array([x, -2.0]), 0.2, 0.1, -0.4)[1])(0.3)
+    assert np.isfinite(g)
+
+
+def test_contact_line_reference_removes_the_lateral_slip_of_the_contacts():
+    """Offsets measured from P on the contact line have r_y = 0: (14)'s x-terms -r_y omega vanish."""
+    r_L, r_R = jnp.array([-0.25, -0.4]), jnp.array([0.25, -0.4])
+    r_cy = 0.5 * (r_L[1] + r_R[1])
+    shift = jnp.array([0.0, r_cy])
+    vel = pushing_point_velocities(0.3, 0.7, r_L - shift, r_R - shift)
+    np.testing.assert_allclose(vel[:, 0], 0.0, atol=1e-15)
+    # ... and their y-components, (27), are those measured from G.
+    np.testing.assert_allclose(vel[:, 1], robot_speeds(0.3, 0.7, r_L[0], r_R[0]), atol=1e-15)
+
+
+@pytest.mark.parametrize("p_true", [-0.6, 0.0, 0.3])
+def test_pivot_estimate_recovers_the_non_holonomic_point(p_true):
+    """A rigid object whose point P = G + p d moves along d: the estimate from its images is p."""
+    delta, dt = 0.2, 0.1
+    sums = jnp.array([-0.45 * 1e-4, 1e-4])  # a weak prior at the contact line
+    pos, phi = np.array([2.0, -5.0]), -0.4
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        v, w = 0.5, rng.uniform(-0.4, 0.4)
+        P = pos + p_true * _dir(phi + delta)
+        for _ in range(20):  # integrate the unicycle about P finely
+            P = P + v * _dir(phi + delta) * dt / 20
+            phi = phi + w * dt / 20
+        new_pos = P - p_true * _dir(phi + delta)
+        sums = update_pivot_estimate(sums, jnp.asarray(pos), phi - w * dt, jnp.asarray(new_pos), phi, delta,
+                                     forget=0.97, prior=jnp.array([-0.45 * 1e-4, 1e-4]))
+        pos = new_pos
+    assert float(pivot_estimate(sums)) == pytest.approx(p_true, abs=5e-3)
