@@ -23,7 +23,10 @@ def test_every_sweep_config_loads_at_both_sizes(path):
     for _, v in variant_configs(cfg, str(path)):
         assert v.sweep.variants == ()
     n_cpu = len(design(cfg)[2])
-    assert 0 < n_cpu <= 1000, f"{path.name}: the CPU-sized default should stay small ({n_cpu} rollouts)"
+    if path.stem == "throughput":  # the 10,000-rollout CPU benchmark, large on purpose
+        assert n_cpu == 10_000
+    else:
+        assert 0 < n_cpu <= 1000, f"{path.name}: the CPU-sized default should stay small ({n_cpu} rollouts)"
     if cfg.sweep.full:
         assert len(design(full_size(cfg))[2]) > n_cpu
     assert loads_config(dump_toml(cfg)) == cfg
