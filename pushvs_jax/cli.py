@@ -90,6 +90,22 @@ def _plot(args) -> int:
     return 0
 
 
+def _bench(args) -> int:
+    from .bench import format_table, run_bench, write
+    from .study.config import load_config
+
+    cfg = load_config(args.config, list(args.set or []))
+    backends = ("ideal", "mjx") if args.backend == "all" else (args.backend,)
+    res = run_bench(cfg, backends=backends, sizes=tuple(args.sizes), horizon_s=args.horizon_s, repeats=args.repeats,
+                    horizons=tuple(args.horizons or ()), c_engine=not args.no_c_engine,
+                    log=lambda m: print(m, file=sys.stderr, flush=True))
+    print(format_table(res))
+    if args.out:
+        write(res, args.out)
+        print(f"written: {args.out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="pushvs", description="Uncalibrated image-based pushing with two mobile robots, in JAX.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -117,6 +133,18 @@ def build_parser() -> argparse.ArgumentParser:
     u.add_argument("--full", action="store_true", help="the full-size sweep of the config's [sweep.full] table (GPU-sized)")
     u.add_argument("--no-plots", action="store_true", help="skip the figures (draw them later with pushvs plot DIR)")
     u.set_defaults(func=_run)
+
+    b = sub.add_parser("bench", help="throughput: closed loop (ideal, MJX), the MJX physics floor, MuJoCo's C engine")
+    b.add_argument("--backend", choices=["ideal", "mjx", "all"], default="all")
+    b.add_argument("--sizes", type=int, nargs="+", default=[1024, 4096], help="batch sizes (default: 1024 4096)")
+    b.add_argument("--horizon-s", type=float, default=10.0, help="simulated seconds per rollout (default: 10)")
+    b.add_argument("--horizons", type=float, nargs="+", default=None, help="also time these horizons at the first batch size")
+    b.add_argument("--repeats", type=int, default=3, help="timed calls per measurement, median reported (default: 3)")
+    b.add_argument("--no-c-engine", action="store_true", help="skip the mujoco.rollout baseline")
+    b.add_argument("--config", default=None, help="experiment config (default: the paper's)")
+    b.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config key (repeatable)")
+    b.add_argument("--out", default=None, help="write the results as JSON here")
+    b.set_defaults(func=_bench)
 
     from .study.config import FIGURE_KINDS
 

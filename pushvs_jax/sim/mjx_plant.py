@@ -44,7 +44,25 @@ import jax
 import jax.numpy as jnp
 import mujoco
 import numpy as np
-from mujoco import mjx
+
+
+def _import_mjx():
+    """``mujoco.mjx``, without the line it prints when the optional warp backend is absent
+    (this plant uses impl="jax" only); any other output of the import is passed on."""
+    import contextlib
+    import io
+    import sys
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        from mujoco import mjx as m
+    rest = [ln for ln in buf.getvalue().splitlines() if "import warp" not in ln and "import mujoco_warp" not in ln]
+    if rest:
+        print("\n".join(rest), file=sys.stdout)
+    return m
+
+
+mjx = _import_mjx()
 
 from .scene import direction
 

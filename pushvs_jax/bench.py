@@ -1,0 +1,296 @@
+"""``pushvs bench``: throughput of the closed loop, the physics floor and MuJoCo's C engine.
+
+What is measured, for each batch size B (all in one process, on the default
+JAX device):
+
+* ``ideal`` / ``mjx``: the closed loop (camera, vision, control, plant) of
+  ``loop.batched_rollout`` in summary mode (no trajectories), B rollouts of
+  the paper's three pushes (cycled, each with its own noise key).  Compile
+  time (``lower().compile()``) is kept apart; one warm-up call is excluded;
+  the run time is the median of ``repeats`` calls.  Rates: rollouts/s,
+  control steps/s (camera frames) and, for MJX, physics steps/s.
+* ``floor``: the same MJX scene and solver settings, stepped by
+  ``mjx_plant.step`` (the plant's own step: servo targets, floor friction,
+  contact checks) under fixed robot commands, with no camera, vision or
+  control: the cost the closed loop cannot go below.
+* ``c_engine``: MuJoCo's C engine on the same MJCF scene through
+  ``mujoco.rollout`` with every CPU thread, open-loop constant motor targets
+  (the robots drive straight), the same time step, solver, iterations and
+  cone.  The floor's Coulomb friction, which the MJX plant applies as an
+  external force computed each step, is left out (``mujoco.rollout`` takes
+  open-loop inputs only); it is a handful of flops next to collision and the
+  constraint solver.  ``c_engine_accuracy`` reports how far these settings'
+  box trajectory ends from a converged solve (100 iterations, tolerance
+  1e-12) of the same rollout.
+* ``peak_bytes`` per rollout: the device's peak memory (GPU only; JAX's CPU
+  client reports none) over the batch.
+
+Horizon scaling: with ``horizons``, the closed loop is timed at each horizon
+for the first batch size.  The results are printed as a table and written as
+JSON (``--out``).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import statistics
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+__all__ = ["run_bench", "format_table"]
+
+
+def _timed(fn, *args, repeats: int):
+    out = fn(*args)  # warm-up (excluded)
+    jax.block_until_ready(out)
+    ts = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn(*args)
+        jax.block_until_ready(out)
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts), out
+
+
+def _peak_bytes():
+    try:
+        stats = jax.devices()[0].memory_stats()
+    except Exception:  # pragma: no cover - backend without memory stats
+        return None
+    if not stats:
+        return None
+    return int(stats.get("peak_bytes_in_use", 0)) or None
+
+
+def _loop_params(cfg, batch: int):
+    from .study.experiment import params_from_config
+
+    base = params_from_config(cfg)
+    idx = np.arange(batch) % len(cfg.cases)
+    p = jax.tree.map(lambda x: x[idx], base)
+    key0 = jax.random.PRNGKey(cfg.run.seed)
+    return p._replace(key=jax.vmap(lambda r: jax.random.fold_in(key0, r))(jnp.arange(batch, dtype=jnp.uint32)))
+
+
+def bench_loop(cfg, backend: str, batch: int, horizon_s: float, repeats: int) -> dict:
+    """The closed loop of ``backend`` at one batch size and horizon."""
+    from .loop import batched_rollout
+    from .study.config import apply_overrides
+    from .study.experiment import settings_from_config
+
+    c = apply_overrides(cfg, [f"run.backend={backend}", f"run.horizon_s={horizon_s}"], validate=False)
+    settings = settings_from_config(c, record=False)
+    p = _loop_params(c, batch)
+    t0 = time.perf_counter()
+    compiled = batched_rollout(settings).lower(p).compile()
+    compile_s = time.perf_counter() - t0
+    run_s, (summary, _) = _timed(lambda q: compiled(q), p, repeats=repeats)
+    n_phys = settings.substeps
+    if backend == "mjx":
+        from .sim import mjx_loop
+
+        n_phys = max(1, int(round(settings.camera_dt / float(mjx_loop.base_mj_model().opt.timestep))))
+    frames = settings.n_frames
+    return {
+        "kind": backend, "batch": batch, "horizon_s": horizon_s, "compile_s": compile_s, "run_s": run_s,
+        "rollouts_per_s": batch / run_s, "control_steps_per_s": batch * frames / run_s,
+        "physics_steps_per_s": batch * frames * n_phys / run_s, "converged": float(np.mean(np.asarray(summary.converged))),
+        "peak_bytes_per_rollout": (lambda b: None if b is None else b / batch)(_peak_bytes()),
+    }
+
+
+def bench_floor(cfg, batch: int, horizon_s: float, repeats: int) -> dict:
+    """The MJX scene under fixed commands: the plant's step with no camera, vision or control."""
+    from .sim import mjx_loop
+    from .sim import mjx_plant as M
+
+    mj = mjx_loop.base_mj_model()
+    model = M.put_model(mj)
+    camera_dt = 1.0 / cfg.run.camera_hz
+    n_phys = max(1, int(round(camera_dt / float(mj.opt.timestep))))
+    frames = int(round(horizon_s * cfg.run.camera_hz))
+    o = cfg.object
+    mb, ax = M.randomize(model, jnp.full(batch, o.mu_f), jnp.full(batch, o.mu_c), jnp.asarray(o.size),
+                         jnp.full(batch, o.mass), jnp.full(batch, mjx_loop.QUASI_STATIC_SPEED),
+                         jnp.full(batch, cfg.robots.max_turn_rate))
+    r = jnp.array([[-0.25, -0.4], [0.25, -0.4]], model.geom_size.dtype)
+    starts = jnp.asarray([[c.start[0], c.start[1], math.radians(c.start[2])] for c in cfg.cases], model.geom_size.dtype)
+    starts = starts[jnp.arange(batch) % len(cfg.cases)]
+    init = jax.jit(jax.vmap(lambda m, s: M.init_state(m, s, 0.0, r, cfg.robots.radius, jnp.asarray(o.size)), in_axes=(ax, 0)))
+    speed = jnp.full(2, 0.2, model.geom_size.dtype)
+    turn = jnp.zeros(2, model.geom_size.dtype)
+
+    def roll(m, d):
+        def frame(d, _):
+            d, info = M.step(m, d, speed, turn, n_phys, max_accel=mjx_loop.MAX_ACCEL)
+            ci = M.contact_info(m, d, 0.0)
+            return d, (info.finite, ci.box_forward)
+        d, out = jax.lax.scan(frame, d, None, length=frames)
+        return M.object_pose(d), out
+
+    fn = jax.vmap(roll, in_axes=(ax, 0))
+    d0 = init(mb, starts)
+    t0 = time.perf_counter()
+    compiled = jax.jit(fn).lower(mb, d0).compile()
+    compile_s = time.perf_counter() - t0
+    run_s, _ = _timed(lambda m, d: compiled(m, d), mb, d0, repeats=repeats)
+    return {"kind": "floor", "batch": batch, "horizon_s": horizon_s, "compile_s": compile_s, "run_s": run_s,
+            "rollouts_per_s": batch / run_s, "control_steps_per_s": batch * frames / run_s,
+            "physics_steps_per_s": batch * frames * n_phys / run_s,
+            "peak_bytes_per_rollout": (lambda b: None if b is None else b / batch)(_peak_bytes())}
+
+
+def _c_initial(mj, cfg, batch):
+    import mujoco
+
+    from .sim import mjx_plant as M
+
+    model = M.put_model(mj)
+    r = jnp.array([[-0.25, -0.4], [0.25, -0.4]], model.geom_size.dtype)
+    d = mujoco.MjData(mj)
+    size = mujoco.mj_stateSize(mj, mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    states = np.zeros((batch, size))
+    for i in range(batch):
+        c = cfg.cases[i % len(cfg.cases)]
+        q = M.initial_qpos(model, jnp.asarray([c.start[0], c.start[1], math.radians(c.start[2])]), 0.0, r,
+                           cfg.robots.radius, jnp.asarray(cfg.object.size))
+        mujoco.mj_resetData(mj, d)
+        d.qpos[:] = np.asarray(q)
+        mujoco.mj_forward(mj, d)
+        mujoco.mj_getState(mj, d, states[i], mujoco.mjtState.mjSTATE_FULLPHYSICS)
+    return states
+
+
+def _c_controls(mj, cfg, batch, nstep):
+    from .sim import mjx_plant as M
+
+    ctrl = np.zeros((batch, nstep, mj.nu))
+    for i in range(batch):
+        th = math.radians(cfg.cases[i % len(cfg.cases)].start[2])
+        for a in M.LAYOUT.robot_act:
+            ctrl[i, :, a] = -0.2 * math.sin(th)
+            ctrl[i, :, a + 1] = 0.2 * math.cos(th)
+    return ctrl
+
+
+def bench_c_engine(cfg, batch: int, horizon_s: float, repeats: int, threads: int | None = None) -> dict:
+    """MuJoCo's C engine on the same scene, ``mujoco.rollout`` over every CPU thread."""
+    import mujoco
+    from mujoco import rollout
+
+    from .sim import mjx_loop
+
+    mj = mjx_loop.base_mj_model()
+    nstep = int(round(horizon_s / mj.opt.timestep))
+    threads = threads or os.cpu_count() or 1
+    state0 = _c_initial(mj, cfg, batch)
+    ctrl = _c_controls(mj, cfg, batch, nstep)
+    datas = [mujoco.MjData(mj) for _ in range(threads)]
+    with rollout.Rollout(nthread=threads) as r:
+        r.rollout(mj, datas, state0, ctrl, nstep=nstep)  # warm-up
+        ts = []
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            state, _ = r.rollout(mj, datas, state0, ctrl, nstep=nstep)
+            ts.append(time.perf_counter() - t0)
+    run_s = statistics.median(ts)
+    # Accuracy of these settings against a converged solve of the same rollouts (a few of them).
+    import copy
+
+    k = min(batch, 8)
+    ref = copy.copy(mj)
+    ref.opt.iterations, ref.opt.ls_iterations, ref.opt.tolerance, ref.opt.ls_tolerance = 100, 50, 1e-12, 1e-12
+    with rollout.Rollout(nthread=min(threads, k)) as r:
+        s_fast, _ = r.rollout(mj, datas[: min(threads, k)], state0[:k], ctrl[:k], nstep=nstep)
+        s_ref, _ = r.rollout(ref, [mujoco.MjData(ref) for _ in range(min(threads, k))], state0[:k], ctrl[:k], nstep=nstep)
+    # state layout (FULLPHYSICS): time, then qpos, qvel, ...
+    from .sim import mjx_plant as M
+
+    q0 = 1 + M.LAYOUT.box_qpos
+    box_xy_fast = s_fast[:, -1, q0:q0 + 2]
+    box_xy_ref = s_ref[:, -1, q0:q0 + 2]
+    err = float(np.max(np.linalg.norm(box_xy_fast - box_xy_ref, axis=-1)))
+    travel = float(np.max(np.linalg.norm(s_ref[:, -1, q0:q0 + 2] - state0[:k, q0:q0 + 2], axis=-1)))
+    return {"kind": "c_engine", "batch": batch, "horizon_s": horizon_s, "compile_s": 0.0, "run_s": run_s,
+            "rollouts_per_s": batch / run_s, "control_steps_per_s": None, "physics_steps_per_s": batch * nstep / run_s,
+            "threads": threads, "c_engine_accuracy_m": err, "c_engine_travel_m": travel, "peak_bytes_per_rollout": None}
+
+
+def run_bench(cfg, backends=("ideal", "mjx"), sizes=(1024,), horizon_s: float = 10.0, repeats: int = 3,
+              horizons=(), c_engine: bool = True, log=print) -> dict:
+    """All the measurements; returns {"rows": [...], "device": ..., "versions": ...}."""
+    rows = []
+    for b in sizes:
+        for kind in backends:
+            log(f"bench: {kind} closed loop, batch {b}, horizon {horizon_s:g} s")
+            rows.append(bench_loop(cfg, kind, b, horizon_s, repeats))
+        if "mjx" in backends:
+            log(f"bench: floor, batch {b}")
+            rows.append(bench_floor(cfg, b, horizon_s, repeats))
+            if c_engine:
+                log(f"bench: C engine, batch {b}")
+                rows.append(bench_c_engine(cfg, b, horizon_s, repeats))
+    for h in horizons:
+        for kind in backends:
+            log(f"bench: {kind} closed loop, batch {sizes[0]}, horizon {h:g} s")
+            r = bench_loop(cfg, kind, sizes[0], h, repeats)
+            r["series"] = "horizon"
+            rows.append(r)
+    dev = jax.devices()[0]
+    versions = {"jax": jax.__version__, "numpy": np.__version__, "python": platform.python_version()}
+    try:
+        import jaxlib
+        import mujoco
+
+        versions.update(jaxlib=jaxlib.__version__, mujoco=mujoco.__version__)
+    except ImportError:  # pragma: no cover
+        pass
+    from . import __version__
+
+    versions["pushvs_jax"] = __version__
+    return {"rows": rows, "device": {"platform": dev.platform, "kind": dev.device_kind, "count": len(jax.devices()),
+                                     "cpu_threads": os.cpu_count()},
+            "versions": versions, "date": time.strftime("%Y-%m-%d"), "dtype": cfg.run.dtype}
+
+
+def _g(v, nd=3):
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        if v >= 1e5:
+            return f"{v:.3g}"
+        return f"{v:.{nd}g}"
+    return str(v)
+
+
+def format_table(result: dict) -> str:
+    cols = ["kind", "batch", "horizon_s", "compile_s", "run_s", "rollouts_per_s", "control_steps_per_s",
+            "physics_steps_per_s", "peak_bytes_per_rollout"]
+    lines = [f"device: {result['device']['kind']} ({result['device']['platform']}, {result['device']['count']} device(s), "
+             f"{result['device']['cpu_threads']} CPU threads); {result['versions']}; {result['date']}",
+             "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
+    for r in result["rows"]:
+        lines.append("| " + " | ".join(_g(r.get(c)) for c in cols) + " |")
+    for r in result["rows"]:
+        if r["kind"] == "c_engine":
+            lines.append(f"C engine (batch {r['batch']}, {r['threads']} threads): box end point {r['c_engine_accuracy_m']:.2e} m "
+                         f"from a converged solve (travel {r['c_engine_travel_m']:.2f} m)")
+    by = {(r["kind"], r["batch"]): r for r in result["rows"] if r.get("series") != "horizon"}
+    for (kind, b), r in by.items():
+        if kind == "mjx" and ("floor", b) in by:
+            lines.append(f"batch {b}: closed loop / floor time = {r['run_s'] / by[('floor', b)]['run_s']:.2f}")
+        if kind == "mjx" and ("c_engine", b) in by:
+            lines.append(f"batch {b}: MJX closed loop / C engine throughput = "
+                         f"{r['rollouts_per_s'] / by[('c_engine', b)]['rollouts_per_s']:.2f}")
+    return "\n".join(lines)
+
+
+def write(result: dict, path) -> None:
+    with open(path, "w") as f:
+        json.dump(result, f, indent=2)
