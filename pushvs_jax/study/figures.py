@@ -633,6 +633,9 @@ def plot_study(out_dir, fig_dir=None, kind: str | None = None, log=print) -> dic
             f"Made by `pushvs plot {out}` from the saved results.\n\n")
     (fig_dir / "summary.md").write_text(head + _markdown(rows))
     (fig_dir / "summary.json").write_text(json.dumps({"kind": kind, "rollouts": n, "converged": ok, "rows": rows}, indent=2))
-    log(_markdown(rows).rstrip())
+    table = _markdown(rows).rstrip().splitlines()
+    if len(table) > 32:  # the whole table is in summary.md
+        table = table[:32] + [f"... {len(table) - 32} more rows in {fig_dir / 'summary.md'}"]
+    log("\n".join(table))
     log(f"figures: {', '.join(sorted({str(Path(p).with_suffix('')) for p in paths}))} (.png, .pdf); table: {fig_dir / 'summary.md'}")
     return {"figures": paths, "rows": rows, "kind": kind, "dir": str(fig_dir)}
