@@ -17,7 +17,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from .control import Gains, angular_speed_margin, choose_direction, cone_margin, object_command, pushing_points
+from .control import Gains, angular_speed_margin, choose_direction, choose_face_direction, cone_margin, object_command, pushing_points
 from .control import contact_keeping_speeds, limit_curvature, pivot_estimate, reference_point_state, robot_speeds, robot_turn_rates
 from .control import update_pivot_estimate
 from .failures import Failure
@@ -54,9 +54,11 @@ class LoopSettings:
     calibration_views: int = 8  # views of the object turned in place, fused before the run (held/fused)
     feature_kind: str = "corners"
     choose_direction: bool = True  # eq. (22); False: delta = 0
+    direction_set: str = "any"  # (22) over "any" direction (the paper) or the "face_normals" only (direction.choose_face_direction)
     friction_cones: bool = True  # add the pushing points' friction cones to (22)
     strict_angular_speed: bool = False  # (23) violated is a failure, not only counted
     feedforward: bool = False  # the object's omega fed forward into (28)
+    feedforward_rate: str = "command"  # the omega fed forward: "command" (the law's, (18)) or "measured" (the object's turn over the last camera frame)
     max_curvature: float = 0.0  # rad per object size L: |omega| <= max_curvature * v (0: off, the paper's law)
     contact_speeds: str = "paper"  # "paper": (27); "normal": match each contact's normal velocity (law.contact_keeping_speeds)
     reference_point: str = "centroid"  # the law steers "centroid" G (the paper), "contact_line" P = G + r_cy d, or "estimated" (law.reference_point_state, law.update_pivot_estimate)
@@ -242,7 +244,14 @@ def rollout(params: RolloutParams, settings: LoopSettings):
     half_angle = jnp.arctan(p.mu_c) - jnp.deg2rad(settings.cone_safety_deg)
     mu_safe = jnp.tan(jnp.maximum(half_angle, 0.0))
     constraints = ((lambda d: jnp.where(half_angle > 0, cone_margin(poly_bar, d, mu_safe, **cw), -1.0)),) if settings.friction_cones else ()
-    if settings.choose_direction:
+    if settings.feedforward_rate not in ("command", "measured"):
+        raise ValueError(f"unknown feedforward_rate {settings.feedforward_rate!r}; choose 'command' or 'measured'")
+    if settings.direction_set not in ("any", "face_normals"):
+        raise ValueError(f"unknown direction_set {settings.direction_set!r}; choose 'any' or 'face_normals'")
+    if settings.choose_direction and settings.direction_set == "face_normals":
+        choice = choose_face_direction(g, s0.rho_bar, s0.alpha_bar, s0.phi_bar, poly_bar, constraints, settings.max_curvature)
+        delta, dir_ok = choice.delta, choice.feasible
+    elif settings.choose_direction:
         choice = choose_direction(g, s0.rho_bar, s0.alpha_bar, s0.phi_bar, constraints)
         delta, dir_ok = choice.delta, choice.feasible
     else:
@@ -277,7 +286,7 @@ def rollout(params: RolloutParams, settings: LoopSettings):
         return jnp.stack([rho, wrap(pose[2] + delta - beta), wrap(pose[2])])
 
     def frame(carry, key):
-        (pstate, rect, alive, failure, t_fail, conv, t_conv, acc, n_degen, n_pull, i, piv) = carry
+        (pstate, rect, alive, failure, t_fail, conv, t_conv, acc, n_degen, n_pull, i, piv, ffm) = carry
         t = i.astype(dt_) * settings.camera_dt
         ko, km = jax.random.split(key)
         pose = plant.object_pose(pstate)
@@ -310,7 +319,14 @@ def rollout(params: RolloutParams, settings: LoopSettings):
             vL, vR = contact_keeping_speeds(v, w, pp_bar.r[0], pp_bar.r[1], n_bar[0], n_bar[1])
         else:
             vL, vR = robot_speeds(v, w, r_bar_x[0], r_bar_x[1])
-        wL, wR = robot_turn_rates(g, a_L, a_R, w, settings.feedforward)
+        if settings.feedforward_rate == "measured":
+            # The object's turn over the last frame, from two images: what the robots' heading must follow, whatever
+            # the robots' speed limits and ramps did to the commanded twist.
+            prev_phi_ff, have_ff = ffm
+            w_ff = jnp.where(have_ff & (out.status == VisionStatus.OK), wrap(st.phi_bar - prev_phi_ff) / settings.camera_dt, 0.0)
+        else:
+            w_ff = w
+        wL, wR = robot_turn_rates(g, a_L, a_R, w_ff, settings.feedforward)
         # Saturate both speeds by one factor: their ratio sets the object's turn (27).
         speed = jnp.stack([vL, vR])
         speed = speed * jnp.minimum(1.0, p.max_speed / jnp.maximum(jnp.max(jnp.abs(speed)), 1e-12))
@@ -375,7 +391,8 @@ def rollout(params: RolloutParams, settings: LoopSettings):
         if settings.reference_point == "estimated":
             # Only frames in which the robots pushed count: the next frame's motion is theirs.
             piv = (sums, st.position, st.phi_bar, act & ~degenerate)
-        carry = (pstate_n, out.rectifier, alive, failure, t_fail, conv, t_conv, acc, n_degen, n_pull, i + 1, piv)
+        ffm = (st.phi_bar, out.status == VisionStatus.OK)
+        carry = (pstate_n, out.rectifier, alive, failure, t_fail, conv, t_conv, acc, n_degen, n_pull, i + 1, piv, ffm)
         return carry, rec
 
     nan = jnp.array(jnp.nan, dt_)
@@ -385,7 +402,8 @@ def rollout(params: RolloutParams, settings: LoopSettings):
     fail0 = jnp.where(jnp.all(target_vis) & jnp.all(vis0), fail0, jnp.int32(Failure.OUT_OF_VIEW))
     fail0 = jnp.where(jnp.all(jnp.isfinite(start)), fail0, jnp.int32(Failure.NUMERICAL))
     carry0 = (plant.state0, rect, fail0 == Failure.NONE, fail0, jnp.where(fail0 == Failure.NONE, nan, 0.0), jnp.array(False), nan,
-              acc0, jnp.int32(0), jnp.int32(0), jnp.int32(0), (piv0, jnp.zeros(2, dt_), jnp.zeros((), dt_), jnp.array(False)))
+              acc0, jnp.int32(0), jnp.int32(0), jnp.int32(0), (piv0, jnp.zeros(2, dt_), jnp.zeros((), dt_), jnp.array(False)),
+              (jnp.zeros((), dt_), jnp.array(False)))
     keys = jax.random.split(k_run, settings.n_frames)
     R = settings.record_every
     if R > 0:
@@ -400,7 +418,7 @@ def rollout(params: RolloutParams, settings: LoopSettings):
     else:
         carry, _ = jax.lax.scan(lambda c, k: (frame(c, k)[0], None), carry0, keys)
         traj = None
-    (pstate, rect, alive, failure, t_fail, conv, t_conv, acc, _, _, _, _) = carry
+    (pstate, rect, alive, failure, t_fail, conv, t_conv, acc, _, _, _, _, _) = carry
     failure = jnp.where((failure == Failure.NONE) & ~conv, jnp.int32(Failure.NOT_CONVERGED), failure)
     ts = true_state(plant.object_pose(pstate))
     summary = Summary(

@@ -286,3 +286,62 @@ def test_pivot_estimate_recovers_the_non_holonomic_point(p_true):
                                      forget=0.97, prior=jnp.array([-0.45 * 1e-4, 1e-4]))
         pos = new_pos
     assert float(pivot_estimate(sums)) == pytest.approx(p_true, abs=5e-3)
+
+
+# --------------------------------------------------------------------------
+# The direction choice over face normals (control.direction_set = "face_normals")
+# --------------------------------------------------------------------------
+
+from pushvs_jax.control import box_polygon, choose_face_direction, face_normal_directions  # noqa: E402
+
+
+def test_face_normal_directions_of_a_box():
+    # Counter-clockwise box from (-a, -b): rear face (outward -y) is pushed along +y (delta 0),
+    # the right face (outward +x) along -x (delta +90 deg), and so on.
+    d = np.rad2deg(np.asarray(face_normal_directions(box_polygon(0.5, 0.4))))
+    np.testing.assert_allclose(np.sort(np.mod(d + 180, 360) - 180), [-180, -90, 0, 90], atol=1e-5)
+    np.testing.assert_allclose(d[0], 0.0, atol=1e-6)
+
+
+def _alpha0(pos, phi):
+    # alpha_bar at delta = 0 as vision.state measures it (theta - beta)
+    beta = math.atan2(pos[0], -pos[1])
+    return float(np.mod(phi - beta + math.pi, 2 * math.pi) - math.pi)
+
+
+def test_face_direction_respects_21_and_the_curvature_bound():
+    g = default_gains()
+    poly = box_polygon(0.5, 0.4)
+    pos, phi = (4.0, -6.0), math.radians(-50.0)  # the paper's case0
+    rho = math.hypot(*pos)
+    a0 = _alpha0(pos, phi)
+    # Without a curvature bound: plain (22) over the faces picks the rear face (smallest V), alpha ~ -84 deg.
+    plain = choose_face_direction(g, rho, a0, phi, poly)
+    assert plain.feasible and abs(float(plain.delta)) < 1e-6
+    assert abs(float(plain.alpha_bar)) <= math.pi / 2
+    # With a bound: the rear face needs ~7 rad/L at the start; the right face ~0.4: that one is taken.
+    bounded = choose_face_direction(g, rho, a0, phi, poly, max_curvature=0.3)
+    np.testing.assert_allclose(float(bounded.delta), math.pi / 2, atol=1e-6)
+    a = float(bounded.alpha_bar)
+    w = g.k_phi * phi - g.k_alpha * a
+    v = g.k_rho * rho * math.cos(a)
+    assert abs(w) / v < abs(g.k_phi * phi - g.k_alpha * float(plain.alpha_bar)) / (g.k_rho * rho * math.cos(float(plain.alpha_bar)))
+    # A bound that the rear face meets leaves (22)'s choice: a straight push from behind.
+    pos1 = (2.0, -11.0)
+    s = choose_face_direction(g, math.hypot(*pos1), _alpha0(pos1, 0.0), 0.0, poly, max_curvature=0.4)
+    assert abs(float(s.delta)) < 1e-6
+    # Every choice is a face normal and admissible under (21).
+    for ch in (plain, bounded, s):
+        assert np.min(np.abs(np.asarray(face_normal_directions(poly)) - float(ch.delta))) < 1e-6
+        assert abs(float(ch.psi_bar)) <= math.pi / 2 + 1e-6
+
+
+def test_face_direction_constraints_and_jit():
+    g = default_gains()
+    poly = box_polygon(0.5, 0.4)
+    never = lambda d: -1.0 + 0.0 * d  # noqa: E731
+    ch = choose_face_direction(g, 5.0, 0.3, 0.2, poly, constraints=(never,))
+    assert not bool(ch.feasible)
+    f = jax.jit(lambda r: choose_face_direction(g, r, 0.3, 0.2, poly, max_curvature=0.4).delta)
+    out = jax.vmap(f)(jnp.array([2.0, 5.0, 9.0]))
+    assert out.shape == (3,) and np.all(np.isfinite(np.asarray(out)))

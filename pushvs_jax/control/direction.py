@@ -20,6 +20,8 @@ from typing import Callable, NamedTuple, Sequence
 import jax
 import jax.numpy as jnp
 
+from .contacts import edge_normals
+
 
 def _wrap(a):
     return jnp.pi - jnp.mod(jnp.pi - a, 2 * jnp.pi)
@@ -101,3 +103,63 @@ def choose_direction(
     alpha = _wrap(alpha0_bar + delta)
     return DirectionChoice(delta=delta, feasible=feasible, value=value(delta), alpha_bar=alpha,
                            psi_bar=_wrap(phi_bar - alpha))
+
+
+def face_normal_directions(polygon):
+    """The motion directions delta (N,) that push each edge of a convex polygon along its inward normal.
+
+    Edge i (vertices i -> i+1, counter-clockwise) with outward normal n_i is pushed
+    along d = -n_i; delta is measured like theta, d = (-sin delta, cos delta), so
+    delta_i = atan2(n_x, -n_y).  For the box's rear face (n = (0, -1)) delta = 0.
+    """
+    n, _ = edge_normals(polygon)
+    return jnp.arctan2(n[:, 0], -n[:, 1])
+
+
+def choose_face_direction(
+    gains,
+    rho_bar,
+    alpha0_bar,
+    phi_bar,
+    polygon,
+    constraints: Sequence[Callable[[jax.Array], jax.Array]] = (),
+    max_curvature=0.0,
+) -> DirectionChoice:
+    """Eq. (22) over the face normals only: the motion directions along which two robots can turn the object.
+
+    Two non-holonomic robots whose contacts stick hold the object rigidly; the
+    composite's centre of rotation must lie on both robots' axle lines.  With
+    both robots heading along d, the axles are parallel, and they coincide
+    only when the two contacts lie on one line perpendicular to d: a push
+    along a face's normal (docs/mjx_plant.md).  So the candidates are the
+    polygon's inward edge normals (``face_normal_directions``), each
+    admissible under (21) and ``constraints`` (margins >= 0).
+
+    Among the admissible ones, the choice minimises V (31) as (22) does, over
+    those whose initial command (17)-(18) turns no sharper than
+    ``max_curvature`` (|omega| / v, rad per unit of the similarity plane).
+    If none does, it takes the admissible one whose initial command needs the
+    least curvature: a law clipped at the bound for long drifts off the
+    paths (17)-(18) would take (docs/mjx_plant.md, "The curvature limit").
+    ``max_curvature`` <= 0: no curvature test, plain (22) over the faces.
+    """
+    k_rho, k_phi, k_alpha = gains.k_rho, gains.k_phi, gains.k_alpha
+    cand = face_normal_directions(polygon)
+    alpha = _wrap(alpha0_bar + cand)
+    psi = _wrap(phi_bar - alpha)
+    m = jnp.minimum(jnp.pi / 2 - jnp.abs(alpha), jnp.pi / 2 - jnp.abs(psi))
+    for c in constraints:
+        m = jnp.minimum(m, jax.vmap(c)(cand))
+    ok = m >= 0
+    value = lyapunov_value(k_rho, k_phi, rho_bar, alpha, phi_bar)
+    v = k_rho * rho_bar * jnp.cos(alpha)
+    w = k_phi * phi_bar - k_alpha * alpha
+    curv = jnp.abs(w) / jnp.maximum(v, jnp.finfo(v.dtype).tiny)
+    kmax = jnp.asarray(max_curvature, curv.dtype)
+    within = ok & ((kmax <= 0) | (curv <= kmax))
+    feasible = jnp.any(ok)
+    i_v = jnp.argmin(jnp.where(within, value, jnp.inf))
+    i_c = jnp.argmin(jnp.where(ok, curv, jnp.inf))
+    i = jnp.where(jnp.any(within), i_v, jnp.where(feasible, i_c, jnp.argmax(m)))
+    delta = cand[i]
+    return DirectionChoice(delta=delta, feasible=feasible, value=value[i], alpha_bar=alpha[i], psi_bar=psi[i])

@@ -470,6 +470,7 @@ class ControlConfig(_Section):
 
     _name: ClassVar[str] = "control"
     choose_direction: bool = _f(True, _boolean(), "", "choose the pushing direction by eq. (22); false: delta = 0")
+    direction_set: str = _f("any", _choice("any", "face_normals"), "", "the directions (22) chooses from: \"any\" (the paper); \"face_normals\" = only pushes along a face's inward normal, the directions two non-holonomic robots can turn the object along (with max_curvature > 0: the one whose initial command respects the bound, else needs the least curvature)")
     friction_cones: bool = _f(True, _boolean(), "", "keep pushing points inside their friction cones")
     k_min: float = _f(0.8, _number(gt=0), "", "lower bound of the unknown scale k of (16); 0 < k_min <= k_max")
     k_max: float = _f(1.4, _number(gt=0), "", "upper bound of the unknown scale k of (16)")
@@ -478,6 +479,7 @@ class ControlConfig(_Section):
     cone_safety_deg: float = _f(2.0, _number(ge=0, lt=90), "deg", "the direction choice keeps this far inside the contacts' friction cones, in [0, 90)")
     max_curvature: float = _f(0.0, _number(ge=0), "rad/L", "clip the object's turn rate to |omega| <= max_curvature * v (per object size L); 0 = off, the paper's law")
     contact_speeds: str = _f("paper", _choice("paper", "normal"), "", "robot speeds: \"paper\" = (27); \"normal\" = match each contact's normal velocity (keeps off-normal pushes in contact)")
+    feedforward_rate: str = _f("command", _choice("command", "measured"), "", "the object's turn rate that gains.feedforward adds to (28): \"command\" = the law's omega (18); \"measured\" = the object's turn over the last camera frame, from two images (what the robots' headings must follow when speed limits or ramps keep the commanded twist from being realised)")
     reference_point: str = _f("centroid", _choice("centroid", "contact_line", "estimated"), "", "the object point the law (17)-(18) steers: \"centroid\" = G (the paper); \"contact_line\" = on the line of the two pushing points; \"estimated\" = the point without sideways motion, estimated from the image (starts at the contact line)")
     ideal_pivot: str = _f("centroid", _choice("centroid", "contact_line"), "", "the ideal plant's non-holonomic point: \"centroid\" = G (the paper's (15)); \"contact_line\" = on the line of the two contacts (as sticking contacts make it)")
 
