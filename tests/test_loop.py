@@ -1,6 +1,7 @@
 """The closed loop on the ideal plant: the paper's pushes, est vs true state, camera independence,
 failure codes, and one compilation per batch."""
 
+import dataclasses
 import math
 
 import jax
@@ -161,3 +162,30 @@ def test_a_batch_of_1000_compiles_once():
     jax.block_until_ready((s1, s2))
     assert loop.TRACE_COUNT[0] - before == 1
     assert s1.failure.shape == (n,)
+
+
+TURNING = ["control.reference_point=estimated", "gains.feedforward=true", "control.feedforward_rate=measured",
+           "control.direction_set=face_normals", "control.max_curvature=0.4", "robots.offset_fraction=0.9",
+           "control.ideal_pivot=contact_line"]
+
+
+def test_face_normal_push_with_a_curvature_bound_converges_on_case0():
+    """case0 under the bounded-curvature settings of docs/mjx_plant.md: the side face (delta = 90 deg) is pushed,
+    the turn stays within the bound, both contacts are kept and no robot pulls."""
+    cfg = load_config(overrides=["cases=[[4,-6,-50]]", "run.horizon_s=60"] + TURNING)
+    s, traj, _ = run_cases(cfg)
+    assert bool(s["converged"][0]), Failure(int(s["failure"][0])).name
+    np.testing.assert_allclose(np.rad2deg(s["delta"][0]), 90.0, atol=1e-3)
+    v = traj["valid"][0]
+    assert np.all(traj["contact"][0][v])
+    assert s["min_push_speed"][0] >= 0 and s["n_pull"][0] == 0
+    v_cmd, w_cmd = traj["cmd"][0][v].T
+    assert np.all(np.abs(w_cmd) <= 0.4 * np.abs(v_cmd) + 1e-6)
+
+
+@pytest.mark.parametrize("field,bad", [("direction_set", "faces"), ("feedforward_rate", "image")])
+def test_unknown_turning_options_raise(field, bad):
+    cfg = load_config(overrides=["cases=[[4,-6,-50]]", "run.horizon_s=1"])
+    settings = dataclasses.replace(settings_from_config(cfg), **{field: bad})
+    with pytest.raises(ValueError, match=field):
+        loop.rollout(jax.tree.map(lambda x: x[0], params_from_config(cfg)), settings)
