@@ -29,10 +29,33 @@ def _load(args):
     return load_config(args.config, overrides)
 
 
+def _names_preset(args) -> bool:
+    """Whether the config file or a --set names control.preset."""
+    if any(s.split("=", 1)[0].strip() == "control.preset" for s in (args.set or [])):
+        return True
+    if args.config:
+        import tomllib
+
+        try:
+            with open(args.config, "rb") as f:
+                raw = tomllib.load(f)
+        except (OSError, tomllib.TOMLDecodeError):
+            return False  # load_config reports the file's problem
+        return isinstance(raw.get("control"), dict) and "preset" in raw["control"]
+    return False
+
+
 def _reproduce(args) -> int:
     from .study.experiment import reproduce_paper
 
     cfg = _load(args)
+    if cfg.run.backend == "mjx" and not _names_preset(args):
+        # The paper's law cannot turn the box on sticking contacts (docs/mjx_plant.md):
+        # the MJX reproduction uses the law for them unless told otherwise.
+        args.set = list(args.set or []) + ["control.preset=sticking"]
+        cfg = _load(args)
+        print("backend mjx: control.preset = \"sticking\" (the law for sticking contacts, docs/mjx_plant.md); "
+              "--set control.preset=paper runs the paper's law", file=sys.stderr)
     reproduce_paper(cfg, args.out, plot=not args.no_plots)
     return 0
 

@@ -296,8 +296,12 @@ def _end_marker(ax, x, y, colour, zorder=5):
 
 
 def plot_paths(traj: Mapping, meta: Mapping, out_dir=None, name: str = "fig6_paths",
-               cases: Sequence[int] | None = None) -> Figure:
+               cases: Sequence[int] | None = None, reference: Mapping | None = None) -> Figure:
     """Fig. 6: object CoM traces (thick), robot traces (thin), start and target boxes, on the floor.
+
+    ``reference``: optional ``{"object_pose": (C, T, 3), "valid": (C, T), "label": str}``, another
+    plant's object paths for the same cases, drawn dotted in each case's colour (the MJX
+    reproduction overlays the ideal plant's).
 
     One colour and line style per case; the box is drawn (lightly filled) at
     each case's first valid pose and, dashed and hatched, at the target
@@ -366,6 +370,11 @@ def plot_paths(traj: Mapping, meta: Mapping, out_dir=None, name: str = "fig6_pat
                                 markerfacecolor="white", markeredgecolor=colour, markeredgewidth=0.8, zorder=6)
             (line,) = ax.plot(pose[:, 0], pose[:, 1], color=colour, linestyle=ls, linewidth=2.0 * wf, zorder=4,
                               label=_case_label(traj, meta, c))
+            if reference is not None:
+                rp = np.array(reference["object_pose"][c], dtype=float)
+                if "valid" in reference:
+                    rp[~np.asarray(reference["valid"][c], bool)] = np.nan
+                ax.plot(rp[:, 0], rp[:, 1], color=colour, linestyle=(0, (1.0, 1.2)), linewidth=1.0 * wf, zorder=4.5)
             handles.append(line)
             if i0 is not None:
                 ax.plot([pose[i0, 0]], [pose[i0, 1]], linestyle="none", marker="o", markersize=3.5,
@@ -385,6 +394,9 @@ def plot_paths(traj: Mapping, meta: Mapping, out_dir=None, name: str = "fig6_pat
             Patch(facecolor="none", edgecolor="0.15", linestyle=(0, (3.0, 1.5)), hatch="////",
                   linewidth=0.9, label="box at the target pose"),
         ]
+        if reference is not None:
+            key.append(Line2D([], [], color="0.2", linestyle=(0, (1.0, 1.2)), linewidth=1.0 * wf,
+                              label=reference.get("label", "reference plant")))
         if any_contact_loss:
             key.append(Line2D([], [], linestyle="none", marker="D", markersize=3.2, markerfacecolor="white",
                               markeredgecolor="0.2", label="contact lost"))
@@ -616,11 +628,16 @@ def plot_camera_view(traj: Mapping, meta: Mapping, out_dir=None, name: str = "ca
 # --------------------------------------------------------------------------- all
 
 
-def plot_all(traj: Mapping, meta: Mapping, out_dir) -> list[str]:
-    """All four figures into ``out_dir``; returns the written paths (PNG and PDF of each)."""
+def plot_all(traj: Mapping, meta: Mapping, out_dir, reference: Mapping | None = None) -> list[str]:
+    """All four figures into ``out_dir``; returns the written paths (PNG and PDF of each).
+
+    ``reference``: another plant's object paths, overlaid in fig6_paths (see ``plot_paths``)."""
     paths = []
     for fn, nm in ((plot_paths, "fig6_paths"), (plot_speeds, "fig7_speeds"),
                    (plot_states, "fig8_states"), (plot_camera_view, "camera_view")):
-        fn(traj, meta, out_dir=out_dir, name=nm)
+        if fn is plot_paths:
+            fn(traj, meta, out_dir=out_dir, name=nm, reference=reference)
+        else:
+            fn(traj, meta, out_dir=out_dir, name=nm)
         paths += [os.path.join(os.fspath(out_dir), f"{nm}.{ext}") for ext in ("png", "pdf")]
     return paths

@@ -49,6 +49,7 @@ __all__ = [
     "CaseConfig",
     "load_config",
     "variant_configs",
+    "STICKING_PRESET",
     "config_from_dict",
     "full_size",
     "FIGURE_KINDS",
@@ -469,6 +470,7 @@ class ControlConfig(_Section):
     """``[control]``: pushing-point and direction logic."""
 
     _name: ClassVar[str] = "control"
+    preset: str = _f("paper", _choice("paper", "sticking"), "", "defaults for the keys below not set in the file or by --set: \"paper\" = the paper's law; \"sticking\" = the law for sticking contacts on the MJX plant (STICKING_PRESET: face-normal pushes, estimated pivot, curvature bound 0.4, measured feed-forward, wide pushing points, the ideal plant's pivot on the contact line; docs/mjx_plant.md)")
     choose_direction: bool = _f(True, _boolean(), "", "choose the pushing direction by eq. (22); false: delta = 0")
     direction_set: str = _f("any", _choice("any", "face_normals"), "", "the directions (22) chooses from: \"any\" (the paper); \"face_normals\" = only pushes along a face's inward normal, the directions two non-holonomic robots can turn the object along (with max_curvature > 0: the one whose initial command respects the bound, else needs the least curvature)")
     friction_cones: bool = _f(True, _boolean(), "", "keep pushing points inside their friction cones")
@@ -892,6 +894,28 @@ def _source(file: str, overridden: Sequence[str], keys: Sequence[str]) -> str:
 _VISIBILITY_KEYS = ("camera", "object.size", "object.features", "cases")
 
 
+# control.preset = "sticking": the values its keys take unless the file or --set gives them.
+# With them the paper's three pushes converge on the MJX plant, both robots in contact
+# throughout (docs/mjx_plant.md, "Face-normal pushes under a curvature bound").
+STICKING_PRESET = {
+    "control": {"direction_set": "face_normals", "reference_point": "estimated", "max_curvature": 0.4,
+                "feedforward_rate": "measured", "ideal_pivot": "contact_line"},
+    "gains": {"feedforward": True},
+    "robots": {"offset_fraction": 0.9},
+}
+
+
+def _apply_preset(raw: dict) -> None:
+    control = raw.get("control")
+    if not isinstance(control, dict) or control.get("preset") != "sticking":
+        return
+    for section, values in STICKING_PRESET.items():
+        table = raw.setdefault(section, {})
+        if isinstance(table, dict):
+            for k, v in values.items():
+                table.setdefault(k, v)
+
+
 def _finish(raw: dict, file: str, overrides: Sequence[str], validate: bool) -> Config:
     if isinstance(overrides, str):
         overrides = (overrides,)
@@ -899,6 +923,7 @@ def _finish(raw: dict, file: str, overrides: Sequence[str], validate: bool) -> C
         if name not in _TOP_KEYS:
             raise ConfigError(file, name, f"unknown section (known: {_known(_TOP_KEYS)})")
     overridden = [_apply_override(raw, item) for item in overrides]
+    _apply_preset(raw)
     try:
         cfg = _build(raw)
     except _Invalid as e:

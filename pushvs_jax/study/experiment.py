@@ -225,6 +225,24 @@ def reproduce_paper(cfg: Config, out_dir: str | os.PathLike, *, plot: bool = Tru
     if bad:
         log("warning: the gains violate " + ", ".join(bad))
 
+    ref = None
+    if cfg.run.backend == "mjx":
+        # The same experiment on the ideal plant, for the overlay and the agreement figures.
+        from .config import apply_overrides
+
+        cfg_i = apply_overrides(cfg, ["run.backend=ideal"], validate=False)
+        summary_i, traj_i, _ = run_cases(cfg_i, record=True)
+        rows_i = case_table(cfg_i, summary_i)
+        log("the same cases on the ideal plant (overlaid in fig6_paths):")
+        log(format_table(rows_i))
+        both = traj["valid"] & traj_i["valid"]
+        d = np.linalg.norm(traj["object_pose"][..., :2] - traj_i["object_pose"][..., :2], axis=-1)
+        dist = [float(np.max(d[c][both[c]])) if np.any(both[c]) else None for c in range(d.shape[0])]
+        log("largest distance between the MJX and the ideal object paths at equal times: "
+            + ", ".join(f"{c.name} {'-' if v is None else f'{v:.3f} m'}" for c, v in zip(cfg.cases, dist)))
+        ref = {"cases": rows_i, "max_path_distance_m": dist,
+               "object_pose": traj_i["object_pose"], "valid": traj_i["valid"]}
+
     T = traj["t"].shape[1]
     arrays = dict(
         t=traj["t"][0],
@@ -241,6 +259,8 @@ def reproduce_paper(cfg: Config, out_dir: str | os.PathLike, *, plot: bool = Tru
         marker_px=traj["marker_px"],
         target_px=traj["target_px"][0],
     )
+    if ref is not None:
+        arrays.update(ideal_object_pose=ref["object_pose"], ideal_valid=ref["valid"])
     def write_npz(p):
         with open(p, "wb") as f:
             np.savez_compressed(f, **arrays)
@@ -259,12 +279,15 @@ def reproduce_paper(cfg: Config, out_dir: str | os.PathLike, *, plot: bool = Tru
         "jax_version": jax.__version__,
         "config": config_to_dict(cfg),
     }
+    if ref is not None:
+        doc["ideal_reference"] = {"cases": ref["cases"], "max_path_distance_m": ref["max_path_distance_m"]}
     _atomic_write(out / "summary.json", lambda p: Path(p).write_text(json.dumps(doc, indent=2)))
     if plot:
         from ..plots import plot_all
 
         meta = {"box_size": list(cfg.object.size), "case_names": [c.name for c in cfg.cases], "failure_names": FAILURE_NAMES,
                 "image_size": (cfg.camera.width, cfg.camera.height)}
-        plot_all(arrays, meta, out)
+        reference = None if ref is None else {"object_pose": ref["object_pose"], "valid": ref["valid"], "label": "ideal plant, same law"}
+        plot_all(arrays, meta, out, reference=reference)
     log(f"wrote {out}/: fig6_paths, fig7_speeds, fig8_states, camera_view (.png, .pdf), summary.json, trajectories.npz")
     return doc
