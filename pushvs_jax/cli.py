@@ -79,6 +79,20 @@ def _run(args) -> int:
     return 0
 
 
+def _optimize(args) -> int:
+    from .study.optimize import run_optimize
+
+    cfg = _load(args)
+    if args.out is None:
+        args.out = os.path.join("out", "optimize_" + os.path.splitext(os.path.basename(args.config))[0])
+    try:
+        run_optimize(cfg, args.out, restart=args.restart, search=False if args.no_search else None, plot=not args.no_plots)
+    except KeyboardInterrupt:
+        print(f"\ninterrupted: the checkpoint in {args.out} is kept; run the same command to continue", file=sys.stderr)
+        return 130
+    return 0
+
+
 def _plot(args) -> int:
     from .study.figures import plot_study
 
@@ -117,6 +131,16 @@ def build_parser() -> argparse.ArgumentParser:
     u.add_argument("--full", action="store_true", help="the full-size sweep of the config's [sweep.full] table (GPU-sized)")
     u.add_argument("--no-plots", action="store_true", help="skip the figures (draw them later with pushvs plot DIR)")
     u.set_defaults(func=_run)
+
+    o = sub.add_parser("optimize", help="tune the gains by gradient (optax) over the config's batch; held-out check; random search at the same budget")
+    o.add_argument("config", help="experiment config (TOML) with an [optimize] section (e.g. experiments/optimize_gains.toml)")
+    o.add_argument("--out", default=None, help="output directory (default: out/optimize_<config name>)")
+    o.add_argument("--backend", choices=["ideal", "mjx"], default=None, help="plant (default: the config's run.backend)")
+    o.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config key, e.g. optimize.steps=10 (repeatable)")
+    o.add_argument("--restart", action="store_true", help="discard the checkpoint in --out and start over")
+    o.add_argument("--no-search", action="store_true", help="skip the random-search comparison (optimize.search = false)")
+    o.add_argument("--no-plots", action="store_true", help="skip the figures")
+    o.set_defaults(func=_optimize)
 
     from .study.config import FIGURE_KINDS
 

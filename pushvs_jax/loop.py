@@ -1,6 +1,8 @@
 """The closed loop as one ``jax.lax.scan``: plant -> camera -> vision -> law -> robots -> plant.
 
-``rollout(params, settings)`` runs one rollout; ``batched_rollout(settings)``
+``rollout(params, settings)`` runs one rollout (with ``settings.smooth``, the
+differentiable variant of ``study.optimize``: no failure or convergence stops
+it, and it returns a third element, every frame's smooth signals); ``batched_rollout(settings)``
 returns the jitted, vmapped function over a batch of ``RolloutParams`` (one
 compilation per settings, whatever the batch holds).  The camera runs at its
 own rate: the commands of one camera frame are held over ``substeps`` plant
@@ -75,6 +77,7 @@ class LoopSettings:
     marker_height: float = 0.3
     marker_spacing: float = 0.2
     dtype: str = "float32"
+    smooth: bool = False  # differentiable mode (study.optimize): no event stops the rollout; per-frame signals returned
 
     @property
     def camera_dt(self) -> float:
@@ -341,7 +344,7 @@ def rollout(params: RolloutParams, settings: LoopSettings):
         fail_now = alive & any_event
         failure = jnp.where(fail_now, first, failure)
         t_fail = jnp.where(fail_now, t, t_fail)
-        act = alive & ~any_event
+        act = alive if settings.smooth else alive & ~any_event
         # While the vision is degenerate (within the grace time) the robots stop.
         min_speed_cmd = jnp.min(speed)
         speed = jnp.where(act & ~degenerate, jnp.maximum(speed, 0.0), 0.0)
@@ -356,7 +359,7 @@ def rollout(params: RolloutParams, settings: LoopSettings):
         now_conv = act & ~lost & (ts[0] < settings.rho_frac * rho0) & (jnp.abs(ts[2]) < settings.phi_tol)
         t_conv = jnp.where(now_conv & ~conv, t + settings.camera_dt, t_conv)
         conv = conv | now_conv
-        alive = act & ~lost & ~now_conv
+        alive = act if settings.smooth else act & ~lost & ~now_conv
         acc = dict(
             min_speed=jnp.where(act & ~degenerate, jnp.minimum(acc["min_speed"], min_speed_cmd), acc["min_speed"]),
             max_alpha=jnp.where(act, jnp.maximum(acc["max_alpha"], jnp.abs(st.alpha_bar)), acc["max_alpha"]),
@@ -372,6 +375,10 @@ def rollout(params: RolloutParams, settings: LoopSettings):
             contact=jnp.stack([on_face[0], on_face[1]]) & act, valid=act, features_px=px,
             marker_px=jnp.stack([mpx[:2], mpx[2:]], axis=1),
         )
+        if settings.smooth:
+            # What study.optimize builds its smooth objective from: the true state after the frame's motion,
+            # the smallest commanded robot speed (before the robots refuse to pull) and the commands.
+            rec["smooth"] = dict(true_state=ts, min_speed=min_speed_cmd, cmd=jnp.stack([v, w]), valid=act)
         if settings.reference_point == "estimated":
             # Only frames in which the robots pushed count: the next frame's motion is theirs.
             piv = (sums, st.position, st.phi_bar, act & ~degenerate)
@@ -388,7 +395,16 @@ def rollout(params: RolloutParams, settings: LoopSettings):
               acc0, jnp.int32(0), jnp.int32(0), jnp.int32(0), (piv0, jnp.zeros(2, dt_), jnp.zeros((), dt_), jnp.array(False)))
     keys = jax.random.split(k_run, settings.n_frames)
     R = settings.record_every
-    if R > 0:
+    sig = None
+    if settings.smooth:
+        # Every frame's smooth signals (for the objective), the decimated trajectory only if asked for.
+        carry, recs = jax.lax.scan(frame, carry0, keys)
+        sig = recs.pop("smooth")
+        traj = None
+        if R > 0:
+            n_rec = settings.n_frames // R
+            traj = jax.tree.map(lambda x: x[: n_rec * R: R], recs)
+    elif R > 0:
         n_rec = settings.n_frames // R
         keys = keys[: n_rec * R].reshape(n_rec, R, *keys.shape[1:])
 
@@ -422,6 +438,8 @@ def rollout(params: RolloutParams, settings: LoopSettings):
     )
     if traj is not None:
         traj["target_px"] = target_px
+    if settings.smooth:
+        return summary, traj, sig
     return summary, traj
 
 

@@ -46,6 +46,7 @@ __all__ = [
     "RectifierConfig",
     "ControlConfig",
     "ConvergenceConfig",
+    "OptimizeConfig",
     "CaseConfig",
     "load_config",
     "variant_configs",
@@ -642,6 +643,53 @@ class SweepConfig(_Section):
     full: tuple = _f((), _full(), "", "[sweep.full]: samples / chunk / axes of the full-size sweep (`pushvs run --full`)")
 
 
+def _range(gt=None, ge=None) -> Parser:
+    """[lo, hi] with lo < hi, both within the bounds."""
+    vec = _vector(2, _number(gt=gt, ge=ge))
+
+    def parse(v):
+        lo, hi = vec(v)
+        if not lo < hi:
+            raise _Invalid(f"expected [lo, hi] with lo < hi, got {_show(list(v))}")
+        return (lo, hi)
+
+    parse.expects = "[lo, hi]"
+    return parse
+
+
+@dataclass(frozen=True)
+class OptimizeConfig(_Section):
+    """``[optimize]``: gradient-based gain tuning of ``pushvs optimize`` (docs/optimize.md)."""
+
+    _name: ClassVar[str] = "optimize"
+    steps: int = _f(30, _integer(gt=0), "", "optimiser steps (each runs the training batch once)")
+    learning_rate: float = _f(0.1, _number(gt=0), "", "optax learning rate on the unconstrained parameters u")
+    optimizer: str = _f("adam", _choice("adam", "sgd"), "", "optax optimiser")
+    clip_norm: float = _f(1.0, _number(ge=0), "", "clip the gradient's global norm to this (0 = no clipping)")
+    gradient: str = _f("auto", _choice("auto", "reverse", "forward"), "",
+                       "gradient route: reverse (jax.grad), forward (jax.jacfwd over the 4 parameters); auto = reverse on the ideal plant, forward on MJX")
+    batch: int = _f(8, _integer(gt=0), "", "training draws per case and grid point of [sweep.axes] (the sweep's samples)")
+    seed: int = _f(1, _integer(ge=0), "", "seed of the training batch's draws of [sweep.axes] (replaces sweep.seed)")
+    heldout: int = _f(8, _integer(gt=0), "", "held-out draws per case and grid point")
+    heldout_seed: int = _f(2, _integer(ge=0), "", "seed of the held-out draws; must differ from seed")
+    k_rho_range: tuple = _f((0.01, 1.0), _range(gt=0), "1/s", "bounds of k_rho")
+    k_phi_range: tuple = _f((0.01, 1.0), _range(gt=0), "1/s", "bounds of k_phi")
+    k_omega_range: tuple = _f((0.2, 5.0), _range(gt=0), "1/s", "bounds of k_omega")
+    k_alpha_excess_range: tuple = _f((0.001, 2.0), _range(gt=0), "1/s",
+                                     "bounds of k_alpha above the floor k_phi + max(k_phi, max(k_max, 1) k_rho) that (19) and (20) need")
+    softness: float = _f(0.5, _number(gt=0), "", "tau of the soft convergence indicator sigmoid(ln e / tau) (docs/optimize.md)")
+    w_final: float = _f(10.0, _number(ge=0), "s", "weight of the final error term ln(1 + e(T))")
+    w_pull: float = _f(100.0, _number(ge=0), "s/m", "weight of the commanded pulling, integral of softplus-smoothed max(0, -min_i v_i) dt")
+    w_conditions: float = _f(100.0, _number(ge=0), "s^2", "weight of the smoothed violations of (25), (26) and the ordering condition (corrected margins)")
+    search: bool = _f(True, _boolean(), "", "also run random search with the same rollout budget and print the comparison table")
+    plot_cases: int = _f(2, _integer(ge=0), "", "held-out rollouts drawn before / after (0 = no trajectory figure)")
+
+    def _check(self):
+        if self.heldout_seed == self.seed:
+            raise _Invalid(f"must differ from optimize.seed ({self.seed}): the held-out poses must not be the training poses",
+                           "heldout_seed", ("seed",))
+
+
 @dataclass(frozen=True)
 class CaseConfig:
     """One ``[[cases]]`` entry: a start pose pushed to the target (0, 0, 0).
@@ -688,6 +736,7 @@ class Config:
     control: ControlConfig = field(default_factory=ControlConfig)
     convergence: ConvergenceConfig = field(default_factory=ConvergenceConfig)
     sweep: SweepConfig = field(default_factory=SweepConfig)
+    optimize: OptimizeConfig = field(default_factory=OptimizeConfig)
     cases: tuple[CaseConfig, ...] = _PAPER_CASES
 
     def __post_init__(self):
@@ -731,6 +780,7 @@ _SECTIONS: dict[str, type] = {
     "control": ControlConfig,
     "convergence": ConvergenceConfig,
     "sweep": SweepConfig,
+    "optimize": OptimizeConfig,
 }
 _TOP_KEYS = tuple(_SECTIONS) + ("cases",)
 _CASE_KEYS = ("start", "name")
@@ -1115,7 +1165,10 @@ def dump_toml(cfg: Config) -> str:
 
 def config_hash(cfg: Config) -> str:
     """sha256 (hex) of the canonical JSON of config_to_dict(cfg)."""
-    text = json.dumps(config_to_dict(cfg), sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False)
+    d = config_to_dict(cfg)
+    if cfg.optimize == OptimizeConfig():
+        del d["optimize"]  # a config that does not tune gains hashes as it did before [optimize] existed
+    text = json.dumps(d, sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=False)
     return hashlib.sha256(text.encode("ascii")).hexdigest()
 
 
