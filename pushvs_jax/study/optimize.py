@@ -220,9 +220,23 @@ def resolve_route(cfg: Config) -> str:
     return r
 
 
+_FNS: dict = {}  # compiled functions by (config, problem constants, route): a resumed run or a second call reuses them
+
+
+def _problem_key(problem: Problem, what: str):
+    return (problem.cfg, problem.rho_bar0, problem.r_bar, what)
+
+
 def value_and_grad_fn(problem: Problem, route: str | None = None):
     """jit-compiled (u, params) -> (J, grad, aux) by the given route ("reverse" | "forward")."""
     route = route or resolve_route(problem.cfg)
+    key = _problem_key(problem, route)
+    if key not in _FNS:
+        _FNS[key] = _make_value_and_grad(problem, route)
+    return _FNS[key]
+
+
+def _make_value_and_grad(problem: Problem, route: str):
     f = lambda u, p: objective(u, p, problem)
     if route == "reverse":
         def vg(u, p):
@@ -238,8 +252,29 @@ def value_and_grad_fn(problem: Problem, route: str | None = None):
     return jax.jit(vg)
 
 
+_COMPILED: dict = {}
+
+
+def compiled(problem: Problem, what: str, u, params):
+    """(executable, compile seconds) of value_and_grad_fn (what = route) or value_fn (what = "value") at these shapes.
+
+    Executables are kept for the process: a second call (a resumed run, another test) costs no compile (0.0 s)."""
+    key = _problem_key(problem, what) + (tuple(params.start.shape), str(params.start.dtype))
+    if key in _COMPILED:
+        return _COMPILED[key], 0.0
+    fn = value_fn(problem) if what == "value" else value_and_grad_fn(problem, what)
+    t0 = time.perf_counter()
+    ex = fn.lower(u, params).compile()
+    _COMPILED[key] = ex
+    return ex, time.perf_counter() - t0
+
+
 def value_fn(problem: Problem):
-    return jax.jit(lambda u, p: objective(u, p, problem))
+    """jit-compiled (u, params) -> (J, aux)."""
+    key = _problem_key(problem, "value")
+    if key not in _FNS:
+        _FNS[key] = jax.jit(lambda u, p: objective(u, p, problem))
+    return _FNS[key]
 
 
 # ------------------------------------------------------------------ random search
@@ -267,14 +302,14 @@ def random_search(problem: Problem, n_candidates: int, seed: int, val=None, log=
 
 
 def format_search_table(rows: list[dict]) -> str:
-    hdr = (f"{'method':<16} {'rollouts':>8} {'train J':>9} {'held-out J':>10} {'held-out conv':>13} "
-           f"{'k_rho':>7} {'k_alpha':>7} {'k_phi':>7} {'k_omega':>7} {'wall (s)':>9}")
+    hdr = (f"{'method':<18} {'rollouts':>8} {'train J':>9} {'held-out J':>10} {'held-out conv':>13} "
+           f"{'k_rho':>7} {'k_alpha':>7} {'k_phi':>7} {'k_omega':>7} {'wall (s)':>9} {'compile (s)':>11}")
     lines = [hdr, "-" * len(hdr)]
     for r in rows:
         g = r["gains"]
         conv = "" if r.get("heldout_converged") is None else f"{r['heldout_converged'] * 100:.0f} %"
-        lines.append(f"{r['method']:<16} {r['rollouts']:>8} {r['train_objective']:>9.3f} {r['heldout_objective']:>10.3f} "
-                     f"{conv:>13} {g[0]:>7.3f} {g[1]:>7.3f} {g[2]:>7.3f} {g[3]:>7.3f} {r['wall_s']:>9.1f}")
+        lines.append(f"{r['method']:<18} {r['rollouts']:>8} {r['train_objective']:>9.3f} {r['heldout_objective']:>10.3f} "
+                     f"{conv:>13} {g[0]:>7.3f} {g[1]:>7.3f} {g[2]:>7.3f} {g[3]:>7.3f} {r['wall_s']:>9.1f} {r.get('compile_s', 0.0):>11.1f}")
     return "\n".join(lines)
 
 
@@ -360,20 +395,28 @@ def run_optimize(cfg: Config, out_dir, *, restart: bool = False, search: bool | 
     opt = _optimizer(cfg)
     u, step, opt_state = u0, 0, opt.init(u0)
     history = []
+    first_compile = None
     if ck.exists() and hist_path.exists():
         u_np, step, opt_state = _load_checkpoint(ck, opt_state)
         u = jnp.asarray(u_np, dtype)
-        history = json.loads(hist_path.read_text())["steps"][:step]
+        hdoc = json.loads(hist_path.read_text())
+        history = hdoc["steps"][:step]
+        first_compile = hdoc.get("compile_s")
         log(f"pushvs optimize: resuming at step {step}/{o.steps} from {ck}")
     log(f"pushvs optimize: {cfg.run.backend} plant, {route}-mode gradients, {n_train} training / {n_held} held-out rollouts "
         f"of {cfg.run.horizon_s:g} s, {o.steps} steps")
-    vg = value_and_grad_fn(problem, route)
+    vg, compile_grad = compiled(problem, route, u, problem.train)
+    log(f"compiled the {route}-mode objective and gradient in {compile_grad:.1f} s")
+    if first_compile is not None:
+        compile_grad = first_compile  # the run's own compile, not this session's
     new = 0
     while step < o.steps and (max_steps is None or new < max_steps):
         t0 = time.perf_counter()
         J, grad, aux = vg(u, problem.train)
         J = float(J)
-        grad = jnp.where(jnp.isfinite(grad), grad, 0.0) if not np.all(np.isfinite(np.asarray(grad))) else grad
+        if not np.all(np.isfinite(np.asarray(grad))):
+            log(f"step {step + 1}: the gradient is not finite ({np.asarray(grad)}); this step is skipped")
+            grad = jnp.zeros_like(grad)
         g = gains_from_u(u, cfg)
         updates, opt_state = opt.update(grad, opt_state, u)
         rec = {"step": step, "objective": J, "terms": {k: float(v) for k, v in aux.items()}, "u": np.asarray(u, float).tolist(),
@@ -386,7 +429,7 @@ def run_optimize(cfg: Config, out_dir, *, restart: bool = False, search: bool | 
         new += 1
         _atomic_npz(ck, {"u": np.asarray(u), "step": np.asarray(step), "n_opt": np.asarray(len(jax.tree.leaves(opt_state))),
                          **{f"opt_{i}": np.asarray(x) for i, x in enumerate(jax.tree.leaves(opt_state))}})
-        _atomic_json(hist_path, {"route": route, "steps": history})
+        _atomic_json(hist_path, {"route": route, "compile_s": compile_grad, "steps": history})
         gs = ", ".join(f"{x:.3f}" for x in rec["gains"])
         log(f"step {step:>3}/{o.steps}  J {J:9.4f}  (time {rec['terms']['soft_time']:.2f} s, final {rec['terms']['final']:.3f}, "
             f"pull {rec['terms']['pull']:.4f} m, cond {rec['terms']['conditions']:.4f})  |grad| {rec['grad_norm']:.3g}  "
@@ -396,18 +439,18 @@ def run_optimize(cfg: Config, out_dir, *, restart: bool = False, search: bool | 
         return {"finished": False, "step": step}
     best = min(history, key=lambda r: r["objective"])
     u_best = jnp.asarray(best["u"], dtype)
-    val = value_fn(problem)
     t0 = time.perf_counter()
-    J_h0, aux_h0 = val(u0, problem.heldout)
-    J_h1, aux_h1 = val(u_best, problem.heldout)
+    val_h, _ = compiled(problem, "value", u0, problem.heldout)
+    J_h0, aux_h0 = val_h(u0, problem.heldout)
+    J_h1, aux_h1 = val_h(u_best, problem.heldout)
     heldout_wall = time.perf_counter() - t0
     g_best = gains_from_u(u_best, cfg)
     grad_wall = sum(r["wall_s"] for r in history)
     rows = [
         {"method": "initial", "rollouts": 0, "train_objective": history[0]["objective"], "heldout_objective": float(J_h0),
-         "gains": _gains_list(g0), "wall_s": 0.0},
+         "gains": _gains_list(g0), "wall_s": 0.0, "compile_s": 0.0},
         {"method": f"gradient ({route})", "rollouts": o.steps * n_train, "train_objective": best["objective"],
-         "heldout_objective": float(J_h1), "gains": _gains_list(g_best), "wall_s": grad_wall},
+         "heldout_objective": float(J_h1), "gains": _gains_list(g_best), "wall_s": grad_wall, "compile_s": compile_grad},
     ]
     search_doc = None
     if search:
@@ -416,16 +459,18 @@ def run_optimize(cfg: Config, out_dir, *, restart: bool = False, search: bool | 
             search_doc = json.loads(sp.read_text())
             log(f"random search: reusing {sp}")
         else:
+            val, compile_val = compiled(problem, "value", u0, problem.train)
+            log(f"compiled the objective (no gradient) in {compile_val:.1f} s")
             rs = random_search(problem, o.steps, o.seed, val=val, log=log)
-            J_hs, _ = val(jnp.asarray(rs["best_u"], dtype), problem.heldout)
+            J_hs, _ = val_h(jnp.asarray(rs["best_u"], dtype), problem.heldout)
             search_doc = {"best_u": np.asarray(rs["best_u"]).tolist(), "train_objective": rs["best_J"],
                           "history": rs["history_J"], "heldout_objective": float(J_hs), "wall_s": rs["wall_s"],
-                          "rollouts": rs["rollouts"],
+                          "rollouts": rs["rollouts"], "compile_s": compile_val,
                           "gains": _gains_list(gains_from_u(jnp.asarray(rs["best_u"], dtype), cfg))}
             _atomic_json(sp, search_doc)
         rows.append({"method": "random search", "rollouts": search_doc["rollouts"], "train_objective": search_doc["train_objective"],
                      "heldout_objective": search_doc["heldout_objective"], "gains": search_doc["gains"],
-                     "wall_s": search_doc["wall_s"]})
+                     "wall_s": search_doc["wall_s"], "compile_s": search_doc["compile_s"]})
     # Outcomes of the standard rollout (events on) on the held-out poses.
     gain_sets = [g0, g_best] + ([Gains(*search_doc["gains"])] if search_doc else [])
     outs = _outcomes(problem, [Gains(*(jnp.asarray(x, dtype) for x in gs)) for gs in gain_sets], o.plot_cases)
@@ -447,7 +492,7 @@ def run_optimize(cfg: Config, out_dir, *, restart: bool = False, search: bool | 
         "heldout_terms_final": {k: float(v) for k, v in aux_h1.items()},
         "heldout_outcomes_initial": _outcome_stats(outs[0][0]),
         "heldout_outcomes_final": _outcome_stats(outs[1][0]),
-        "rollouts_used": o.steps * n_train,
+        "rollouts_used": o.steps * n_train,  # training rollouts of the gradient steps (held-out ones: heldout_rollouts)
         "heldout_rollouts": n_held,
         "n_train": n_train,
         "n_heldout": n_held,

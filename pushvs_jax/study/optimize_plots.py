@@ -75,7 +75,7 @@ def plot_before_after(outs, labels, box_size, out_dir=None) -> Figure | None:
                 if last.size:
                     o = box_outline(pose[last[-1]], box_size)
                     ax.plot(o[:, 0], o[:, 1], ls=styles[k % 3], color=c, lw=0.6)
-                ax2.plot(tr["t"], np.where(valid, tr["true_state"][i, :, 0], np.nan), ls=styles[k % 3], color=c,
+                ax2.plot(tr["t"][i], np.where(valid, tr["true_state"][i, :, 0], np.nan), ls=styles[k % 3], color=c,
                          label=f"{lab}" if i == 0 else None)
         if n:
             o = box_outline((0.0, 0.0, 0.0), box_size)
