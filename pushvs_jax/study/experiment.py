@@ -235,12 +235,23 @@ def reproduce_paper(cfg: Config, out_dir: str | os.PathLike, *, plot: bool = Tru
         rows_i = case_table(cfg_i, summary_i)
         log("the same cases on the ideal plant (overlaid in fig6_paths):")
         log(format_table(rows_i))
-        both = traj["valid"] & traj_i["valid"]
-        d = np.linalg.norm(traj["object_pose"][..., :2] - traj_i["object_pose"][..., :2], axis=-1)
-        dist = [float(np.max(d[c][both[c]])) if np.any(both[c]) else None for c in range(d.shape[0])]
-        log("largest distance between the MJX and the ideal object paths at equal times: "
-            + ", ".join(f"{c.name} {'-' if v is None else f'{v:.3f} m'}" for c, v in zip(cfg.cases, dist)))
-        ref = {"cases": rows_i, "max_path_distance_m": dist,
+        # Path agreement: each MJX sample's distance to the nearest sample of the ideal path (the
+        # paths' shapes; the plants' speeds differ: the MJX robots are capped at a quasi-static
+        # 0.5 m/s), and the distance at equal times.
+        dist, dist_t = [], []
+        for c in range(traj["object_pose"].shape[0]):
+            a = traj["object_pose"][c][traj["valid"][c], :2]
+            b = traj_i["object_pose"][c][traj_i["valid"][c], :2]
+            both = traj["valid"][c] & traj_i["valid"][c]
+            if len(a) == 0 or len(b) == 0:
+                dist.append(None), dist_t.append(None)
+                continue
+            dist.append(float(np.max(np.min(np.linalg.norm(a[:, None] - b[None], axis=-1), axis=1))))
+            d_t = np.linalg.norm(traj["object_pose"][c][both, :2] - traj_i["object_pose"][c][both, :2], axis=-1)
+            dist_t.append(float(np.max(d_t)) if len(d_t) else None)
+        fmt = lambda vals: ", ".join(f"{c.name} {'-' if v is None else f'{v:.3f} m'}" for c, v in zip(cfg.cases, vals))
+        log("largest distance of the MJX object path from the ideal one: " + fmt(dist) + "; at equal times: " + fmt(dist_t))
+        ref = {"cases": rows_i, "max_path_distance_m": dist, "max_distance_at_equal_times_m": dist_t,
                "object_pose": traj_i["object_pose"], "valid": traj_i["valid"]}
 
     T = traj["t"].shape[1]
@@ -280,7 +291,7 @@ def reproduce_paper(cfg: Config, out_dir: str | os.PathLike, *, plot: bool = Tru
         "config": config_to_dict(cfg),
     }
     if ref is not None:
-        doc["ideal_reference"] = {"cases": ref["cases"], "max_path_distance_m": ref["max_path_distance_m"]}
+        doc["ideal_reference"] = {k: ref[k] for k in ("cases", "max_path_distance_m", "max_distance_at_equal_times_m")}
     _atomic_write(out / "summary.json", lambda p: Path(p).write_text(json.dumps(doc, indent=2)))
     if plot:
         from ..plots import plot_all
