@@ -116,6 +116,16 @@ def _optimize(args) -> int:
     return 0
 
 
+def _sensitivity(args) -> int:
+    from .study.sensitivity import run_sensitivity
+
+    cfg = _load(args)
+    if args.out is None:
+        args.out = os.path.join("out", "sensitivity_" + os.path.splitext(os.path.basename(args.config))[0])
+    run_sensitivity(cfg, args.out, heights=args.heights, tilts=args.tilts, plot=not args.no_plots)
+    return 0
+
+
 def _plot(args) -> int:
     from .study.figures import plot_study
 
@@ -192,6 +202,18 @@ def build_parser() -> argparse.ArgumentParser:
     o.add_argument("--no-search", action="store_true", help="skip the random-search comparison (optimize.search = false)")
     o.add_argument("--no-plots", action="store_true", help="skip the figures")
     o.set_defaults(func=_optimize)
+
+    s = sub.add_parser("sensitivity", help="gradients of the soft time to converge and the final error with respect to the camera's "
+                                           "height, tilt, focal length and principal point, over a map of placements")
+    s.add_argument("config", help="experiment config (TOML); the batch is its [sweep.axes] drawn optimize.batch times (docs/optimize.md)")
+    s.add_argument("--out", default=None, help="output directory (default: out/sensitivity_<config name>)")
+    s.add_argument("--backend", choices=["ideal", "mjx"], default=None, help="plant (default: the config's run.backend)")
+    s.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config key, e.g. gains.k_rho=0.1 (repeatable)")
+    s.add_argument("--heights", type=float, nargs="+", default=None, help="camera heights, m (default: 0.7, 1, 1.3 x the config's)")
+    s.add_argument("--tilts", type=float, nargs="+", default=None,
+                   help="depression angles of the optical axis, deg (default: the config's -10, 0, +10)")
+    s.add_argument("--no-plots", action="store_true", help="skip the figure")
+    s.set_defaults(func=_sensitivity)
 
     from .study.config import FIGURE_KINDS
 
