@@ -79,6 +79,20 @@ def test_reverse_mode_camera_jacobian_matches_central_differences(tiny):
     assert np.max(np.abs(J[:, 3:])) < 1e-10 * np.max(np.abs(J)) and np.max(np.abs(fd[:, 3:])) < 1e-10 * np.max(np.abs(fd))
 
 
+def test_noise_free_loop_does_not_depend_on_the_camera(tiny):
+    """Without pixel noise the whole Jacobian vanishes: the similarity plane's scale is the object's extent, so the
+    noise-free closed loop is the same from every placement; every sensitivity is the placement's effect on the noise."""
+    cfg, pb, th0 = tiny
+    fj = S.jacobian_fn(pb, "reverse")  # noise_px is a rollout parameter: the same compiled function
+    _, J_noisy, _ = fj(jnp.asarray(th0), pb.train)
+    m0, J0, _ = fj(jnp.asarray(th0), pb.train._replace(noise_px=jnp.zeros_like(pb.train.noise_px)))
+    assert np.max(np.abs(np.asarray(J0))) < 1e-10 * np.max(np.abs(np.asarray(J_noisy))), np.asarray(J0)
+    f = S.measures_fn(pb)
+    p0 = pb.train._replace(noise_px=jnp.zeros_like(pb.train.noise_px))
+    other = np.asarray(f(jnp.asarray(th0 + np.array([2.0, 8.0, 200.0, 30.0, -20.0])), p0)[0])
+    np.testing.assert_allclose(other, np.asarray(m0), rtol=1e-9)  # not only locally: 2 m, 8 deg, 200 px away
+
+
 def test_command_prints_the_table_and_draws_the_figure(tiny, tmp_path, capsys):
     from pushvs_jax.cli import main
 

@@ -26,6 +26,10 @@ Changing h at a fixed tilt moves the camera along its line of sight (the
 view shrinks about the target); changing the tilt at a fixed h moves the
 camera horizontally.  ``camera.up``, skew and distortion are the config's.
 
+Without pixel noise the closed loop does not depend on the camera at all (the
+similarity plane's scale is the object's extent): every gradient here is the
+placement's effect on the fixed-size pixel noise (docs/optimize.md).
+
 Gradient routes as in ``pushvs optimize``: reverse mode (``jax.jacrev``, one
 backward pass per measure) on the ideal plant, forward mode (``jax.jacfwd``,
 five tangents) on MJX.  ``tests/test_sensitivity.py`` checks the reverse-mode
@@ -262,8 +266,8 @@ def plot_sensitivity(doc: dict, out_dir=None):
             lim = max(float(np.max(np.abs(v))), 1e-12)
             im = ax.imshow(v, origin="lower", aspect="auto", cmap="viridis" if a == 5 else "RdBu_r",
                            vmin=0 if a == 5 else -lim, vmax=lim)
-            ax.set_xticks(range(nt), [f"{t:g}" for t in T])
-            ax.set_yticks(range(nh), [f"{h:g}" for h in H])
+            ax.set_xticks(range(nt), [f"{t:.3g}" for t in T])
+            ax.set_yticks(range(nh), [f"{h:.3g}" for h in H])
             for i in range(nh):
                 for j in range(nt):
                     ax.text(j, i, f"{v[i, j]:.2g}", ha="center", va="center", fontsize="x-small")
