@@ -184,25 +184,31 @@ MJX_TINY = (TINY.replace("horizon_s = 6.0", "horizon_s = 1.0").replace('[run]', 
             .replace("batch = 2", "batch = 1").replace("[optimize]", "[control]\nchoose_direction = false\n[optimize]\nw_conditions = 0.0"))
 
 
-@pytest.mark.xfail(reason="open: on MJX the jacfwd gradient and central differences disagree (the k_alpha and k_omega "
-                          "components agreed to 1e-6 in one case, the others not; the differences look like a jump of "
-                          "~1e-5 in J under any perturbation); see docs/optimize.md", strict=False)
 def test_forward_mode_gradient_matches_central_differences_mjx():
     """jacfwd through MJX (opt.iterations = 4 > 1, where reverse mode has no rule) against central differences.
 
-    Smooth case: the solver runs all its iterations (tolerance and ls_tolerance 0: no data-dependent early exit, whose
-    jumps of ~1e-5 in J swamp a difference quotient), gains small enough that the robots' commanded
-    speeds stay under their acceleration ramp (a clipped speed has no gain derivative), the gain-only
-    condition penalty off (it is exact either way) so the check is on the rollout, and delta = 0: the
-    direction choice (22) is a grid search refined by a parabola, only piecewise smooth in (k_rho, k_phi).
+    Smooth case: a converged constraint solve.  With the scene's 4 Newton iterations the solve is unconverged and
+    its result depends on discrete choices (warm start or not, the line search's bracket updates and its
+    eps-based acceptance, the loop's exit), each of which moves J by the residual when a perturbation flips it
+    (jumps of ~1e-5, docs/optimize.md).  Here: 100 iterations, 50 line-search iterations, tolerances 0, warm
+    start off, so every branch ends at the constrained minimiser to rounding.  Also gains small enough that the
+    robots' commanded speeds stay under their acceleration ramp (a clipped speed has no gain derivative), the
+    gain-only condition penalty off (it is exact either way) so the check is on the rollout, and delta = 0:
+    the direction choice (22) is a grid search refined by a parabola, only piecewise smooth in (k_rho, k_phi).
     """
     pytest.importorskip("mujoco.mjx")
     from pushvs_jax.sim import mjx_loop
 
+    import mujoco
+
     mj = mjx_loop.base_mj_model()
-    tol = (float(mj.opt.tolerance), float(mj.opt.ls_tolerance))
+    saved = (float(mj.opt.tolerance), float(mj.opt.ls_tolerance), int(mj.opt.iterations), int(mj.opt.ls_iterations),
+             int(mj.opt.disableflags))
     mj.opt.tolerance = 0.0
     mj.opt.ls_tolerance = 0.0
+    mj.opt.iterations = 100
+    mj.opt.ls_iterations = 50
+    mj.opt.disableflags = saved[4] | int(mujoco.mjtDisableBit.mjDSBL_WARMSTART)
     try:
         cfg = loads_config(MJX_TINY)
         pb = O.build_problem(cfg)
@@ -214,7 +220,7 @@ def test_forward_mode_gradient_matches_central_differences_mjx():
         assert np.all(np.isfinite(g))
         fd = _central_fd(lambda u: vg(u, pb.train)[0], u0, 1e-4)
     finally:
-        mj.opt.tolerance, mj.opt.ls_tolerance = tol
+        (mj.opt.tolerance, mj.opt.ls_tolerance, mj.opt.iterations, mj.opt.ls_iterations, mj.opt.disableflags) = saved
     err = np.max(np.abs(g - fd)) / np.max(np.abs(fd))
     print("forward (MJX) vs FD", g, fd, err)
     assert np.max(np.abs(fd)) > 1e-4
