@@ -9,7 +9,8 @@ from pushvs_jax.cli import main
 
 def test_bench_tiny_produces_table_and_json(tmp_path, capsys):
     out = tmp_path / "bench.json"
-    rc = main(["bench", "--backend", "all", "--sizes", "2", "--horizon-s", "0.2", "--repeats", "1", "--out", str(out)])
+    rc = main(["bench", "--backend", "all", "--sizes", "2", "--horizon-s", "0.2", "--repeats", "1", "--out", str(out),
+               "--set", "run.dtype=float64"])  # the suite runs with x64 on (conftest)
     assert rc == 0
     text = capsys.readouterr().out
     assert "| kind | batch |" in text and "closed loop / floor time" in text and "C engine throughput" in text
