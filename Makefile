@@ -18,7 +18,7 @@ demo: $(STAMP)
 	$(VENV)/bin/pushvs reproduce-paper --out out/paper
 
 test: $(STAMP)
-	$(PY) -m pytest -n auto -q
+	$(PY) -m pytest -n auto --dist loadgroup -q
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -223,14 +223,17 @@ def bench_c_engine(cfg, batch: int, horizon_s: float, repeats: int, threads: int
 
 
 def run_bench(cfg, backends=("ideal", "mjx"), sizes=(1024,), horizon_s: float = 10.0, repeats: int = 3,
-              horizons=(), c_engine: bool = True, log=print) -> dict:
-    """All the measurements; returns {"rows": [...], "device": ..., "versions": ...}."""
+              horizons=(), c_engine: bool = True, floor: bool | None = None, log=print) -> dict:
+    """All the measurements; returns {"rows": [...], "device": ..., "versions": ...}.
+
+    floor: measure the MJX floor and (with c_engine) the C engine; None: when "mjx" is in backends."""
     rows = []
+    floor = ("mjx" in backends) if floor is None else floor
     for b in sizes:
         for kind in backends:
             log(f"bench: {kind} closed loop, batch {b}, horizon {horizon_s:g} s")
             rows.append(bench_loop(cfg, kind, b, horizon_s, repeats))
-        if "mjx" in backends:
+        if floor:
             log(f"bench: floor, batch {b}")
             rows.append(bench_floor(cfg, b, horizon_s, repeats))
             if c_engine:

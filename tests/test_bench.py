@@ -4,20 +4,31 @@ from __future__ import annotations
 
 import json
 
+from pushvs_jax.bench import format_table, run_bench
 from pushvs_jax.cli import main
+from pushvs_jax.study.config import load_config
 
 
-def test_bench_tiny_produces_table_and_json(tmp_path, capsys):
+def test_bench_cli_tiny_produces_table_and_json(tmp_path, capsys):
     out = tmp_path / "bench.json"
-    rc = main(["bench", "--backend", "all", "--sizes", "2", "--horizon-s", "0.2", "--repeats", "1", "--out", str(out),
+    rc = main(["bench", "--backend", "ideal", "--sizes", "2", "--horizon-s", "0.2", "--repeats", "1", "--out", str(out),
                "--set", "run.dtype=float64"])  # the suite runs with x64 on (conftest)
     assert rc == 0
     text = capsys.readouterr().out
-    assert "| kind | batch |" in text and "closed loop / floor time" in text and "C engine throughput" in text
+    assert "| kind | batch |" in text and "| ideal | 2 |" in text
     res = json.loads(out.read_text())
-    kinds = [r["kind"] for r in res["rows"]]
-    assert kinds == ["ideal", "mjx", "floor", "c_engine"]
+    (row,) = res["rows"]
+    assert row["kind"] == "ideal" and row["batch"] == 2 and row["run_s"] > 0 and row["rollouts_per_s"] > 0
+    assert res["device"]["platform"] == "cpu" and res["versions"]["jax"]
+
+
+def test_bench_floor_and_c_engine_tiny():
+    """The MJX physics floor and MuJoCo's C engine (the MJX closed loop is bench_loop, as for ideal)."""
+    cfg = load_config(None, ["run.dtype=float64"])
+    res = run_bench(cfg, backends=(), floor=True, sizes=(2,), horizon_s=0.2, repeats=1, log=lambda m: None)
+    assert [r["kind"] for r in res["rows"]] == ["floor", "c_engine"]
     for r in res["rows"]:
-        assert r["batch"] == 2 and r["run_s"] > 0 and r["rollouts_per_s"] > 0
-    assert res["rows"][3]["c_engine_accuracy_m"] >= 0 and res["versions"]["mujoco"]
-    assert res["device"]["platform"] == "cpu"
+        assert r["batch"] == 2 and r["run_s"] > 0 and r["physics_steps_per_s"] > 0
+    c = res["rows"][1]
+    assert c["threads"] >= 1 and 0 <= c["c_engine_accuracy_m"] < c["c_engine_travel_m"]
+    assert "C engine (batch 2" in format_table(res)

@@ -69,3 +69,9 @@ def test_mjx_backend_writes_the_same_files(tmp_path):
     assert z["object_pose"].shape[0] == 3 and z["robot_pose"].shape[2:] == (2, 3)
     for name in ["fig6_paths", "fig7_speeds", "fig8_states", "camera_view"]:
         assert (out / f"{name}.png").exists()
+    # without a preset named, the MJX reproduction uses the sticking-contact law, runs the same
+    # cases on the ideal plant and keeps their paths for the overlay
+    assert doc["config"]["control"]["preset"] == "sticking" and "control.preset" in r.stderr
+    ref = doc["ideal_reference"]
+    assert len(ref["cases"]) == 3 and len(ref["max_path_distance_m"]) == 3
+    assert z["ideal_object_pose"].shape == z["object_pose"].shape and z["ideal_valid"].shape == z["valid"].shape

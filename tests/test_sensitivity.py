@@ -14,6 +14,10 @@ from pushvs_jax.study import optimize as O
 from pushvs_jax.study import sensitivity as S
 from pushvs_jax.study.config import loads_config
 
+# One worker runs the module (pytest --dist loadgroup): its module fixtures and compiled
+# functions are built once instead of once per worker.
+pytestmark = pytest.mark.xdist_group("sensitivity")
+
 TINY = """
 [run]
 horizon_s = 3.0

@@ -13,6 +13,10 @@ from pushvs_jax.cli import main
 from pushvs_jax.study.config import dump_toml, full_size, load_config, loads_config, variant_configs
 from pushvs_jax.study.sweep import design
 
+# One worker runs the module (pytest --dist loadgroup): its module fixtures and compiled
+# functions are built once instead of once per worker.
+pytestmark = pytest.mark.xdist_group("sweep_figures")
+
 ROOT = Path(__file__).resolve().parents[1]
 SWEEPS = sorted((ROOT / "sweeps").glob("*.toml"))
 
