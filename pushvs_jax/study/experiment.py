@@ -107,6 +107,16 @@ def params_from_config(cfg: Config) -> RolloutParams:
     )
 
 
+def condition_scales(cfg: Config) -> tuple[float, float]:
+    """(L, r_bar): the object's size L = sqrt(width x depth) (m) and the pushing points' distance
+    from G in units of L, for a push along the rear face's normal; the inputs of (23)-(26)."""
+    L = math.sqrt(cfg.object.size[0] * cfg.object.size[1])
+    a, b = cfg.object.size[0] / 2, cfg.object.size[1] / 2
+    poly = jnp.array([[-a, -b], [a, -b], [a, b], [-a, b]])
+    pp = pushing_points(poly, 0.0, cfg.object.mu_c, width_fraction=cfg.robots.offset_fraction)
+    return L, float(jnp.sqrt(jnp.sum(pp.r[0] ** 2))) / L
+
+
 def gain_margins(cfg: Config) -> dict:
     """Margins of (19), (20), (25), (26) as printed and corrected, for the configured gains.
 
@@ -116,15 +126,11 @@ def gain_margins(cfg: Config) -> dict:
     the largest start distance is not the binding one, the smallest is.
     """
     g = Gains(cfg.gains.k_rho, cfg.gains.k_alpha, cfg.gains.k_phi, cfg.gains.k_omega)
-    L = math.sqrt(cfg.object.size[0] * cfg.object.size[1])
-    a, b = cfg.object.size[0] / 2, cfg.object.size[1] / 2
-    poly = jnp.array([[-a, -b], [a, -b], [a, b], [-a, b]])
-    pp = pushing_points(poly, 0.0, cfg.object.mu_c, width_fraction=cfg.robots.offset_fraction)
-    r = float(jnp.sqrt(jnp.sum(pp.r[0] ** 2)))
+    L, r_bar = condition_scales(cfg)
     rho0 = min(math.hypot(c.start[0], c.start[1]) for c in cfg.cases)
-    m = condition_margins(g, cfg.control.k_min, cfg.control.k_max, rho0 / L, r / L, cfg.control.eps_alpha, plant="contacts")
+    m = condition_margins(g, cfg.control.k_min, cfg.control.k_max, rho0 / L, r_bar, cfg.control.eps_alpha, plant="contacts")
     out = {name: float(val) for name, val in zip(m._fields, m)}
-    out["_inputs"] = {"k_min": cfg.control.k_min, "k_max": cfg.control.k_max, "rho_bar0": rho0 / L, "r_bar": r / L,
+    out["_inputs"] = {"k_min": cfg.control.k_min, "k_max": cfg.control.k_max, "rho_bar0": rho0 / L, "r_bar": r_bar,
                       "eps_alpha": cfg.control.eps_alpha, "plant": "contacts"}
     return out
 

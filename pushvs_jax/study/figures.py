@@ -188,7 +188,7 @@ def _outcome_map(ax, res, xkey, ykey, mask):
     return xs, ys, cells, codes
 
 
-def _outcome_legend(fig, codes_seen, loc="outside lower center"):
+def _outcome_handles(codes_seen):
     seen = sorted({int(c) for c in codes_seen if np.isfinite(c)})
     handles = [Patch(facecolor=OUTCOME_COLOURS[c], edgecolor="none", label=_outcome_name(c)) for c in seen]
     return handles
@@ -236,7 +236,7 @@ def _pose_region(studies, cfg):
                 rows_tab.append({"variant": name or "-", "theta0_deg": None if np.isnan(th) else float(th), "rollouts": len(idx),
                                  "success_rate": float(res["converged"][idx].mean()), "dominant_failure": dom,
                                  "dominant_share": share})
-        handles = _outcome_legend(fig, seen)
+        handles = _outcome_handles(seen)
         handles += [Line2D([], [], color="k", lw=0.8, ls=ls, label=f"(25) fails inside ({lab})")
                     for (lab, rad), ls in zip(radii.items(), ("-", "--")) if rad is not None and np.isfinite(rad)]
         fig.legend(handles=handles, loc="outside lower center", ncols=min(4, len(handles)))
@@ -245,16 +245,11 @@ def _pose_region(studies, cfg):
 
 def _eq25_radii(cfg):
     """Start distance (m) below which (25) fails, as printed and corrected (None if it never holds)."""
-    import jax.numpy as jnp
-
-    from ..control import Gains, condition_margins, pushing_points
+    from ..control import Gains, condition_margins
+    from .experiment import condition_scales
 
     g = Gains(cfg.gains.k_rho, cfg.gains.k_alpha, cfg.gains.k_phi, cfg.gains.k_omega)
-    L = math.sqrt(cfg.object.size[0] * cfg.object.size[1])
-    a, b = cfg.object.size[0] / 2, cfg.object.size[1] / 2
-    poly = jnp.array([[-a, -b], [a, -b], [a, b], [-a, b]])
-    pp = pushing_points(poly, 0.0, cfg.object.mu_c, width_fraction=cfg.robots.offset_fraction)
-    r_bar = float(jnp.sqrt(jnp.sum(pp.r[0] ** 2))) / L
+    L, r_bar = condition_scales(cfg)
     out = {}
     for lab, field in (("printed", "eq25_printed"), ("corrected", "eq25_corrected")):
         f = lambda rho: float(getattr(condition_margins(g, cfg.control.k_min, cfg.control.k_max, rho / L, r_bar,
@@ -348,7 +343,7 @@ def _friction(studies, cfg):
                                      "median_final_pos_err_m": _median_err(res, idx), "dominant_failure": dom,
                                      "dominant_share": share})
             axs[0].set_ylabel(_label("object.mu_c"))
-            handles = _outcome_legend(fig, seen)
+            handles = _outcome_handles(seen)
             handles.append(Line2D([], [], color="k", lw=0.8, ls="--", label=r"$\mu_c = \tan|\delta_{(22)}|$: below, (22) is clipped to the cone"))
             fig.legend(handles=handles, loc="outside lower center", ncols=min(4, len(handles)))
         figs.append((fig, "friction" + (f"_{name}" if name else "")))
@@ -360,13 +355,10 @@ def _gain_regions(cfg, k_rho, ka, kp, rho0_m):
     import jax
     import jax.numpy as jnp
 
-    from ..control import Gains, condition_margins, pushing_points
+    from ..control import Gains, condition_margins
+    from .experiment import condition_scales
 
-    L = math.sqrt(cfg.object.size[0] * cfg.object.size[1])
-    a, b = cfg.object.size[0] / 2, cfg.object.size[1] / 2
-    poly = jnp.array([[-a, -b], [a, -b], [a, b], [-a, b]])
-    pp = pushing_points(poly, 0.0, cfg.object.mu_c, width_fraction=cfg.robots.offset_fraction)
-    r_bar = float(jnp.sqrt(jnp.sum(pp.r[0] ** 2))) / L
+    L, r_bar = condition_scales(cfg)
     A, P = np.meshgrid(ka, kp)
 
     def one(k_a, k_p):
@@ -404,7 +396,7 @@ def _gains(studies, cfg):
                 prc, coc = _gain_regions(cfg, float(kr), xs, ys, rho0)
                 ok_emp = succ >= 0.5
                 counts = {}
-                for lab, grid, mk in (("printed", prc, None), ("corrected", coc, None)):
+                for lab, grid in (("printed", prc), ("corrected", coc)):
                     ok_an = grid > 0
                     counts[lab] = (int(np.sum(ok_an & ~ok_emp)), int(np.sum(~ok_an & ok_emp)), int(ok_an.size))
                 ok_an = coc > 0

@@ -46,11 +46,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..control import Gains, condition_margins, pushing_points
+from ..control import Gains, condition_margins
 from ..failures import FAILURE_NAMES
 from ..loop import batched_rollout, rollout
 from .config import Config, ConfigError, config_hash, config_to_dict
-from .experiment import params_from_config, require_backend, settings_from_config
+from .experiment import condition_scales, params_from_config, require_backend, settings_from_config
 from .sweep import RunDirConflict, _atomic_json, _atomic_npz, _params_for_rows, _versions, design
 
 __all__ = ["Problem", "build_problem", "gains_from_u", "u_from_gains", "objective", "value_and_grad_fn", "value_fn",
@@ -160,13 +160,9 @@ def build_problem(cfg: Config, *, check_distinct: bool = True) -> Problem:
             raise ConfigError("<config>", "optimize.heldout_seed",
                               f"{int(same.any(axis=0).sum())} held-out start poses are training poses: give [sweep.axes] a "
                               "distribution (uniform / normal) over start.x, start.y or start.theta_deg", ("sweep.axes",))
-    L = math.sqrt(cfg.object.size[0] * cfg.object.size[1])
-    a_, b_ = cfg.object.size[0] / 2, cfg.object.size[1] / 2
-    poly = jnp.array([[-a_, -b_], [a_, -b_], [a_, b_], [-a_, b_]])
-    pp = pushing_points(poly, 0.0, cfg.object.mu_c, width_fraction=cfg.robots.offset_fraction)
-    r = float(jnp.sqrt(jnp.sum(pp.r[0] ** 2)))
+    L, r_bar = condition_scales(cfg)
     rho0 = float(np.min(np.hypot(np.asarray(train.start)[:, 0], np.asarray(train.start)[:, 1])))
-    return Problem(cfg, settings, train, held, rho0 / L, r / L)
+    return Problem(cfg, settings, train, held, rho0 / L, r_bar)
 
 
 # ------------------------------------------------------------------ objective
