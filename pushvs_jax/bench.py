@@ -223,10 +223,14 @@ def bench_c_engine(cfg, batch: int, horizon_s: float, repeats: int, threads: int
 
 
 def run_bench(cfg, backends=("ideal", "mjx"), sizes=(1024,), horizon_s: float = 10.0, repeats: int = 3,
-              horizons=(), c_engine: bool = True, floor: bool | None = None, log=print) -> dict:
+              horizons=(), c_engine: bool = True, floor: bool | None = None, horizon_batch: int | None = None,
+              c_engine_batch: int | None = None, log=print) -> dict:
     """All the measurements; returns {"rows": [...], "device": ..., "versions": ...}.
 
-    floor: measure the MJX floor and (with c_engine) the C engine; None: when "mjx" is in backends."""
+    floor: measure the MJX floor at every size and (with c_engine) the C engine once, at ``c_engine_batch``
+    rollouts (default: the first size; its rate is flat in the batch once every thread is busy);
+    None: when "mjx" is in backends.  horizons: also time the closed loop at these horizons, at
+    ``horizon_batch`` rollouts (default: the first size)."""
     rows = []
     floor = ("mjx" in backends) if floor is None else floor
     for b in sizes:
@@ -236,13 +240,15 @@ def run_bench(cfg, backends=("ideal", "mjx"), sizes=(1024,), horizon_s: float = 
         if floor:
             log(f"bench: floor, batch {b}")
             rows.append(bench_floor(cfg, b, horizon_s, repeats))
-            if c_engine:
-                log(f"bench: C engine, batch {b}")
-                rows.append(bench_c_engine(cfg, b, horizon_s, repeats))
+    if floor and c_engine:
+        cb = c_engine_batch or sizes[0]
+        log(f"bench: C engine, batch {cb}")
+        rows.append(bench_c_engine(cfg, cb, horizon_s, repeats))
+    hb = horizon_batch or sizes[0]
     for h in horizons:
         for kind in backends:
-            log(f"bench: {kind} closed loop, batch {sizes[0]}, horizon {h:g} s")
-            r = bench_loop(cfg, kind, sizes[0], h, repeats)
+            log(f"bench: {kind} closed loop, batch {hb}, horizon {h:g} s")
+            r = bench_loop(cfg, kind, hb, h, repeats)
             r["series"] = "horizon"
             rows.append(r)
     dev = jax.devices()[0]
@@ -257,8 +263,12 @@ def run_bench(cfg, backends=("ideal", "mjx"), sizes=(1024,), horizon_s: float = 
     from . import __version__
 
     versions["pushvs_jax"] = __version__
+    try:
+        limit = int((dev.memory_stats() or {}).get("bytes_limit", 0)) or None
+    except Exception:  # pragma: no cover - backend without memory stats
+        limit = None
     return {"rows": rows, "device": {"platform": dev.platform, "kind": dev.device_kind, "count": len(jax.devices()),
-                                     "cpu_threads": os.cpu_count()},
+                                     "cpu_threads": os.cpu_count(), "bytes_limit": limit},
             "versions": versions, "date": time.strftime("%Y-%m-%d"), "dtype": cfg.run.dtype}
 
 
@@ -280,17 +290,38 @@ def format_table(result: dict) -> str:
              "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for r in result["rows"]:
         lines.append("| " + " | ".join(_g(r.get(c)) for c in cols) + " |")
+    limit = result["device"].get("bytes_limit")
+    for kind in ("ideal", "mjx", "floor"):
+        big = [r for r in result["rows"] if r["kind"] == kind and r.get("peak_bytes_per_rollout") and r.get("series") != "horizon"]
+        if limit and big:
+            r = max(big, key=lambda r: r["batch"])
+            lines.append(f"{kind}: peak {r['peak_bytes_per_rollout'] / 1024:.1f} KiB per rollout at batch {r['batch']} "
+                         f"(horizon {r['horizon_s']:g} s): about {int(limit / r['peak_bytes_per_rollout']):,} rollouts "
+                         f"fit the device's {limit / 2**30:.1f} GiB in one call")
     for r in result["rows"]:
         if r["kind"] == "c_engine":
             lines.append(f"C engine (batch {r['batch']}, {r['threads']} threads): box end point {r['c_engine_accuracy_m']:.2e} m "
                          f"from a converged solve (travel {r['c_engine_travel_m']:.2f} m)")
     by = {(r["kind"], r["batch"]): r for r in result["rows"] if r.get("series") != "horizon"}
+    c_rows = [r for r in result["rows"] if r["kind"] == "c_engine"]
     for (kind, b), r in by.items():
         if kind == "mjx" and ("floor", b) in by:
             lines.append(f"batch {b}: closed loop / floor time = {r['run_s'] / by[('floor', b)]['run_s']:.2f}")
-        if kind == "mjx" and ("c_engine", b) in by:
-            lines.append(f"batch {b}: MJX closed loop / C engine throughput = "
-                         f"{r['rollouts_per_s'] / by[('c_engine', b)]['rollouts_per_s']:.2f}")
+        if kind in ("mjx", "floor") and c_rows and r.get("physics_steps_per_s"):
+            c = c_rows[0]
+            lines.append(f"batch {b}: {'MJX closed loop' if kind == 'mjx' else 'MJX floor'} / C engine "
+                         f"({c['threads']} threads) physics steps/s = {r['physics_steps_per_s'] / c['physics_steps_per_s']:.2f}")
+    hz = sorted((r for r in result["rows"] if r.get("series") == "horizon" or
+                 (r["kind"] in ("ideal", "mjx") and any(h.get("series") == "horizon" and h["kind"] == r["kind"]
+                                                      and h["batch"] == r["batch"] for h in result["rows"]))),
+                key=lambda r: (r["kind"], r["horizon_s"]))
+    for kind in ("ideal", "mjx"):
+        pts = [(r["horizon_s"], r["run_s"]) for r in hz if r["kind"] == kind]
+        if len(pts) >= 2:
+            (h0, t0), (h1, t1) = pts[0], pts[-1]
+            slope = (t1 - t0) / (h1 - h0)
+            lines.append(f"{kind}, batch {hz[0]['batch']}: run time = {t0 - slope * h0:.3g} s + {slope:.3g} s per simulated second "
+                         f"(fit through horizons {h0:g} and {h1:g} s)")
     return "\n".join(lines)
 
 

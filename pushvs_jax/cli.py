@@ -145,11 +145,21 @@ def _bench(args) -> int:
     backends = ("ideal", "mjx") if args.backend == "all" else (args.backend,)
     res = run_bench(cfg, backends=backends, sizes=tuple(args.sizes), horizon_s=args.horizon_s, repeats=args.repeats,
                     horizons=tuple(args.horizons or ()), c_engine=not args.no_c_engine,
+                    horizon_batch=args.horizon_batch, c_engine_batch=args.c_engine_batch,
                     log=lambda m: print(m, file=sys.stderr, flush=True))
     print(format_table(res))
     if args.out:
         write(res, args.out)
         print(f"written: {args.out}")
+    if args.profile:
+        from .profiling import format_profile, profile
+
+        for kind in backends:
+            prof = profile(cfg, kind, args.sizes[-1], args.horizon_s, args.profile, repeats=args.repeats,
+                           linalg_n=args.profile_linalg if kind == backends[0] else 0,
+                           log=lambda m: print(m, file=sys.stderr, flush=True))
+            print(format_profile(prof))
+        print(f"profile written: {args.profile}")
     return 0
 
 
@@ -186,11 +196,17 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--sizes", type=int, nargs="+", default=[1024, 4096], help="batch sizes (default: 1024 4096)")
     b.add_argument("--horizon-s", type=float, default=10.0, help="simulated seconds per rollout (default: 10)")
     b.add_argument("--horizons", type=float, nargs="+", default=None, help="also time these horizons at the first batch size")
+    b.add_argument("--horizon-batch", type=int, default=None, help="batch of the horizon series (default: the first size)")
+    b.add_argument("--c-engine-batch", type=int, default=None, help="rollouts of the C-engine baseline (default: the first size)")
     b.add_argument("--repeats", type=int, default=3, help="timed calls per measurement, median reported (default: 3)")
     b.add_argument("--no-c-engine", action="store_true", help="skip the mujoco.rollout baseline")
     b.add_argument("--config", default=None, help="experiment config (default: the paper's)")
     b.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a config key (repeatable)")
     b.add_argument("--out", default=None, help="write the results as JSON here")
+    b.add_argument("--profile", default=None, metavar="DIR",
+                   help="also trace one closed-loop call at the largest size (kernels by time), time the vision stages "
+                        "and the small linear algebra; trace, HLO and JSON into DIR")
+    b.add_argument("--profile-linalg", type=int, default=1 << 16, metavar="N", help="batch of the linear-algebra rates (0: skip)")
     b.set_defaults(func=_bench)
 
     o = sub.add_parser("optimize", help="tune the gains by gradient (optax) over the config's batch; held-out check; random search at the same budget")
