@@ -1,41 +1,48 @@
 #!/usr/bin/env bash
 # The GPU benchmark of BENCHMARKS.md, in one call on a machine with one GPU.
-# Usage: benchmarks/gpu_bench.sh OUTDIR [ideal] [mjx] [check]
-# Writes OUTDIR/{gpu.txt, ideal.txt, ideal.json, mjx.txt, mjx.json, check.txt, profile_ideal.tgz, profile_mjx.tgz}.
+# Usage: benchmarks/gpu_bench.sh OUTDIR [ideal] [mjx] [million] [baseline] [check]
+#   ideal, mjx: `pushvs bench` of each plant (and its profile); million: the 10^6-rollout summary-mode sweep;
+#   baseline: the ideal-plant bench of an older copy of the package in _baseline/ (before/after);
+#   check: the 8192-row GPU consistency sweep.
+# Writes OUTDIR/{gpu.txt, ideal.txt, mjx.txt, million.txt, base.txt, check.txt, results.tgz (JSON, profiles, HLO)}.
 set -u
-out=${1:?usage: benchmarks/gpu_bench.sh OUTDIR [ideal] [mjx] [check]}; shift
-w=_bench_work
-mkdir -p "$out" $w
-parts=${*:-ideal mjx check}
+out=${1:?usage: benchmarks/gpu_bench.sh OUTDIR [ideal] [mjx] [million] [baseline] [check]}; shift
+root=$PWD
+w=$root/_bench_work
+mkdir -p "$out" "$w"
+parts=${*:-ideal mjx million}
 export PYTHONUNBUFFERED=1
 P="python3 -m pushvs_jax.cli"
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv > "$out/gpu.txt" 2>&1
 python3 -c "import jax, jaxlib, mujoco; print('jax', jax.__version__, 'jaxlib', jaxlib.__version__, 'mujoco', mujoco.__version__, jax.devices())" >> "$out/gpu.txt" 2>&1
 nproc >> "$out/gpu.txt"
+pack() { (cd "$w" && find . \( -name '*.xplane.pb' -o -name '*.trace.json.gz' -o -size +12M \) -delete; tar czf "$out/results.tgz" --exclude='./million' .); }
 for part in $parts; do
   case $part in
     ideal)
-      $P bench --backend ideal --sizes ${IDEAL_SIZES:-1024 4096 16384 65536 262144} --horizon-s 10 \
-        --horizons 2 30 --horizon-batch ${IDEAL_HBATCH:-65536} --repeats 3 --out "$out/ideal.json" \
-        --profile $w/prof_ideal --profile-linalg 262144 > "$out/ideal.txt" 2>&1
-      find $w/prof_ideal \( -name '*.xplane.pb' -o -name '*.trace.json.gz' \) -delete
-      tar czf "$out/profile_ideal.tgz" $w/prof_ideal ;;
+      $P bench --backend ideal --sizes ${IDEAL_SIZES:-4096 16384 65536 262144} --horizon-s 90 \
+        --horizons 10 30 --horizon-batch ${IDEAL_HBATCH:-65536} --repeats 3 --out "$w/ideal.json" \
+        --profile "$w/prof_ideal" --profile-horizon-s 10 --profile-linalg 262144 > "$out/ideal.txt" 2>&1 ;;
     mjx)
-      $P bench --backend mjx --sizes ${MJX_SIZES:-4096 16384} --horizon-s 2 --repeats 3 --c-engine-batch 2048 \
-        --set control.preset=sticking --out "$out/mjx.json" --profile $w/prof_mjx --profile-linalg 0 \
-        > "$out/mjx.txt" 2>&1
-      find $w/prof_mjx \( -name '*.xplane.pb' -o -name '*.trace.json.gz' -o -size +12M \) -delete
-      tar czf "$out/profile_mjx.tgz" $w/prof_mjx ;;
+      $P bench --backend mjx --sizes ${MJX_SIZES:-4096 65536} --horizon-s 2 --repeats 3 --c-engine-batch 2048 \
+        --set control.preset=sticking --out "$w/mjx.json" > "$out/mjx.txt" 2>&1 ;;
+    million)
+      $P run sweeps/million.toml --out "$w/million" --no-plots --no-progress > "$out/million.txt" 2>&1 ;;
+    baseline)
+      (cd "$root/_baseline" && $P bench --backend ideal --sizes ${BASE_SIZES:-16384 65536} --horizon-s 90 \
+        --repeats 1 --out "$w/base_ideal.json" > "$out/base.txt" 2>&1) ;;
     check)
-      $P run .gpucheck/gpucheck.toml --out $w/gpucheck --no-plots --no-progress > "$out/check.txt" 2>&1
-      python3 - >> "$out/check.txt" 2>&1 <<'PY'
+      $P run .gpucheck/gpucheck.toml --out "$w/gpucheck" --no-plots --no-progress > "$out/check.txt" 2>&1
+      python3 - "$w/gpucheck" >> "$out/check.txt" 2>&1 <<'PY'
+import sys
 import numpy as np, pushvs_jax
-r = pushvs_jax.load_results("_bench_work/gpucheck")
+r = pushvs_jax.load_results(sys.argv[1])
 for k in ("converged", "failure", "delta", "final_pos_err"):
     v = np.asarray(r[k]).astype(float)
     print(k, "rows", v.shape, "distinct values", len(np.unique(np.round(v, 5))), "first", v[0], "last", v[-1])
 PY
       ;;
   esac
+  pack
 done
 ls -la "$out"

@@ -67,6 +67,10 @@ def _summary_lines(name, res) -> list[str]:
     wall = res.timings["total_wall_s"]
     lines = [f"{(name + ': ') if name else ''}{n} rollouts, {res['converged'].mean() * 100:.1f} % converged, "
              f"{wall:.1f} s in the chunks ({n / max(wall, 1e-9):.1f} rollouts/s; compile {res.timings['compile_s']:.1f} s)"]
+    peak = res.timings.get("peak_device_bytes")
+    if peak:
+        lines.append(f"  peak device memory {peak / 2**30:.2f} GiB ({peak / res.manifest['chunk']:.0f} bytes per rollout of a "
+                     f"{res.manifest['chunk']}-rollout chunk; summaries only, no trajectories)")
     codes, counts = np.unique(res["failure"], return_counts=True)
     for c, k in zip(codes, counts):
         lines.append(f"  {FAILURE_NAMES[int(c)]:<28} {k:>8} ({k / n * 100:.1f} %)")
@@ -155,7 +159,7 @@ def _bench(args) -> int:
         from .profiling import format_profile, profile
 
         for kind in backends:
-            prof = profile(cfg, kind, args.sizes[-1], args.horizon_s, args.profile, repeats=args.repeats,
+            prof = profile(cfg, kind, args.sizes[-1], args.profile_horizon_s or args.horizon_s, args.profile, repeats=args.repeats,
                            linalg_n=args.profile_linalg if kind == backends[0] else 0,
                            log=lambda m: print(m, file=sys.stderr, flush=True))
             print(format_profile(prof))
@@ -206,6 +210,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--profile", default=None, metavar="DIR",
                    help="also trace one closed-loop call at the largest size (kernels by time), time the vision stages "
                         "and the small linear algebra; trace, HLO and JSON into DIR")
+    b.add_argument("--profile-horizon-s", type=float, default=None, help="horizon of the profiled call (default: --horizon-s)")
     b.add_argument("--profile-linalg", type=int, default=1 << 16, metavar="N", help="batch of the linear-algebra rates (0: skip)")
     b.set_defaults(func=_bench)
 

@@ -165,14 +165,28 @@ def _frame(delta):
     return d, e
 
 
+def _dot2(a, b):
+    """a . b over the last axis of size 2, written out (no dot op: it fuses under vmap)."""
+    return a[..., 0] * b[..., 0] + a[..., 1] * b[..., 1]
+
+
 def _rear_point(n, c, d, e, s):
-    nd = n @ d
-    ne = n @ e
-    rear = nd < -_REAR_TOL
-    bound = jnp.where(rear, (c - s * ne) / jnp.where(rear, nd, -1.0), -jnp.inf)
-    i = jnp.argmax(bound)
-    t = bound[i]
-    return s * e + t * d, i, -n[i]
+    # The edges are few and their number static: a running maximum over them in elementwise
+    # operations (first maximum kept, as argmax does) instead of argmax and a gather, which
+    # batched over rollouts, candidates and directions make a slow reduction on a GPU.
+    nd = _dot2(n, d)
+    ne = _dot2(n, e)
+    best_t = jnp.full(jnp.shape(s), -jnp.inf, n.dtype)
+    best_i = jnp.zeros(jnp.shape(s), jnp.int32)
+    best_n = -n[0]
+    for k in range(n.shape[0]):
+        rear = nd[k] < -_REAR_TOL
+        b = jnp.where(rear, (c[k] - s * ne[k]) / jnp.where(rear, nd[k], -1.0), -jnp.inf)
+        take = b > best_t
+        best_t = jnp.where(take, b, best_t)
+        best_i = jnp.where(take, k, best_i)
+        best_n = jnp.where(take, -n[k], best_n)
+    return s * e + best_t * d, best_i, best_n
 
 
 def rear_contact(polygon, delta, s):
@@ -204,7 +218,7 @@ def _candidates(polygon, delta, mu_c, w, width_fraction, vertex_clearance, n_can
         raise ValueError(f"n_candidates must be >= 1, got {n_candidates}")
     n, c = edge_normals(polygon)
     d, e = _frame(delta)
-    lateral = polygon @ e
+    lateral = _dot2(polygon, e)
     W = jnp.minimum(-jnp.min(lateral), jnp.max(lateral))
     if w is None:
         w_des = width_fraction * W
@@ -220,9 +234,13 @@ def _candidates(polygon, delta, mu_c, w, width_fraction, vertex_clearance, n_can
         pR, iR, nR = _rear_point(n, c, d, e, wk)
         pts = jnp.stack([pL, pR])
         nrm = jnp.stack([nL, nR])
-        mar = nrm @ d - cos_cone
-        dist = jnp.linalg.norm(pts[:, None, :] - polygon[None, :, :], axis=-1)
-        clear = (jnp.min(dist) >= clearance) & (wk > 0) & (wk < W)
+        mar = _dot2(nrm, d) - cos_cone
+        # The nearest vertex to either contact, as a running minimum (see _rear_point).
+        d2 = jnp.full((), jnp.inf, polygon.dtype)
+        for p_ in (pL, pR):
+            for k in range(polygon.shape[0]):
+                d2 = jnp.minimum(d2, (p_[0] - polygon[k, 0]) ** 2 + (p_[1] - polygon[k, 1]) ** 2)
+        clear = (jnp.sqrt(d2) >= clearance) & (wk > 0) & (wk < W)
         return pts, nrm, jnp.stack([iL, iR]), mar, clear
 
     pts, nrm, idx, mar, clear = jax.vmap(one)(ws)

@@ -255,12 +255,25 @@ def run_sweep(cfg: Config, out_dir, *, restart: bool = False, progress: bool = T
             arrays["row"] = rows[valid]
             arrays["_wall_s"] = np.asarray(wall)
             arrays["_compile_s"] = np.asarray(compile_s if i == 0 else 0.0)
+            arrays["_peak_bytes"] = np.asarray(_peak_device_bytes(devices))
             if jax.process_index() == 0:
                 _atomic_npz(chunks_dir / f"chunk_{k:05d}.npz", arrays)
             bar.update(int(valid.sum()))
     finally:
         bar.close()
     return out
+
+
+def _peak_device_bytes(devices) -> int:
+    """The largest peak memory in use over the devices so far (bytes); -1 where the backend reports none (CPU)."""
+    best = -1
+    for d in devices:
+        try:
+            stats = d.memory_stats() or {}
+        except Exception:  # pragma: no cover - backend without memory stats
+            stats = {}
+        best = max(best, int(stats.get("peak_bytes_in_use", -1)))
+    return best
 
 
 class Results(dict):
@@ -290,18 +303,20 @@ def load_results(out_dir) -> Results:
     if missing:
         raise ValueError(f"{out}: {len(missing)} of {manifest['n_chunks']} chunks missing (first: {missing[0]}); "
                          "run the same command again to finish the run")
-    parts, walls, comp = [], [], 0.0
+    parts, walls, comp, peaks = [], [], 0.0, []
     for k in range(manifest["n_chunks"]):
         with np.load(out / CHUNKS / f"chunk_{k:05d}.npz") as z:
             parts.append({f: z[f] for f in z.files if not f.startswith("_")})
             walls.append(float(z["_wall_s"]))
             comp += float(z["_compile_s"]) if "_compile_s" in z.files else 0.0
+            peaks.append(int(z["_peak_bytes"]) if "_peak_bytes" in z.files else -1)
     res = Results({f: np.concatenate([p[f] for p in parts]) for f in parts[0]})
     for j, key in enumerate([str(a) for a in d["axes"]]):
         res[key] = d["values"][:, j]
     res["case"] = d["case"]
     res.manifest = manifest
-    res.timings = {"chunk_wall_s": np.asarray(walls), "total_wall_s": float(np.sum(walls)), "compile_s": comp}
+    res.timings = {"chunk_wall_s": np.asarray(walls), "total_wall_s": float(np.sum(walls)), "compile_s": comp,
+                   "peak_device_bytes": (max(peaks) if peaks and max(peaks) >= 0 else None)}
     return res
 
 

@@ -2,8 +2,10 @@
 
 ``estimate_homography(src, dst)`` returns H with dst ~ H @ src (any scale) and
 a status code.  It is a pure JAX function of one unbatched sample: no host
-callbacks, no SVD (the smallest eigenvector of a 9x9 symmetric normal matrix
-via ``eigh``), so it can sit inside a compiled rollout and be vmapped.
+callbacks, no SVD (the normal equations of the DLT in the gauge h33 = 1, an
+8x8 Cholesky solve unrolled into elementwise operations; ``solver="eigh"``
+takes the 9x9 normal matrix's smallest eigenvector instead), so it can sit
+inside a compiled rollout and be vmapped.
 
 Degenerate inputs are flagged, never turned silently into NaN: the estimate
 is then computed on a harmless stand-in problem (the double-``where`` trick)
@@ -19,7 +21,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ._linalg import check_points, homogeneous, matmul, safe_div
+from ._linalg import check_points, cholesky_solve, homogeneous, matmul, safe_div
 
 
 class HomographyStatus(enum.IntEnum):
@@ -35,9 +37,10 @@ class HomographyStatus(enum.IntEnum):
 class HomographyResult(NamedTuple):
     """H (3, 3), any scale; ``status`` a HomographyStatus; ``conditioning``.
 
-    ``conditioning`` is the ratio of the second-smallest to the largest
-    eigenvalue of the normalised DLT normal matrix: 0 means the solution is
-    not unique, values near 1e-1 or above are well posed.
+    ``conditioning`` measures how far the normalised DLT is from a
+    non-unique solution (``estimate_homography``'s ``solver`` says how it is
+    computed): 0 means the solution is not unique, values near 1e-2 or above
+    are well posed.
     """
 
     H: jax.Array
@@ -93,8 +96,10 @@ def _refine(h, basis, xs, xd, w, iterations):
 
     The DLT minimises an algebraic error; a few Gauss-Newton steps on the
     geometric error (what OpenCV's method 0 refines too) cost 8x8 solves.
-    Steps stay in the orthogonal complement of h (the other eigenvectors of
-    the normal matrix): H has no preferred scale, so no entry is fixed to 1.
+    H has no preferred scale: with the "eigh" solver the steps stay in the
+    orthogonal complement of h (the other eigenvectors of the normal
+    matrix, ``basis``); with "normal" (``basis`` None) in h1..h8, the gauge
+    h9 fixed.  The iterations are unrolled (straight-line code, no loop).
     """
 
     def residual(h):
@@ -107,20 +112,21 @@ def _refine(h, basis, xs, xd, w, iterations):
 
     def step(h, _):
         r = residual(h)
-        J = matmul(jax.jacfwd(residual)(h), basis)
-        JtJ = matmul(J.T, J) + 1e-12 * jnp.eye(basis.shape[1], dtype=h.dtype)
-        d = jnp.linalg.solve(JtJ, -matmul(J.T, r))
-        h_new = h + matmul(basis, d)
+        J = jax.jacfwd(residual)(h)
+        J = J[:, :8] if basis is None else matmul(J, basis)
+        JtJ = matmul(J.T, J)
+        d, _ = cholesky_solve(JtJ, -matmul(J.T, r), jitter=1e-12)
+        h_new = h + (jnp.concatenate([d, jnp.zeros((1,), d.dtype)]) if basis is None else matmul(basis, d))
         # Keep the step only if it lowers the error (Gauss-Newton can overshoot).
         better = jnp.sum(residual(h_new) ** 2) <= jnp.sum(r**2)
         h_new = jnp.where(better, h_new, h)
         return h_new / jnp.sqrt(jnp.sum(h_new**2)), None
 
-    h, _ = jax.lax.scan(step, h, None, length=iterations)
+    h, _ = jax.lax.scan(step, h, None, length=iterations, unroll=True)
     return h
 
 
-def _dlt(src, dst, w, iterations=2):
+def _dlt(src, dst, w, iterations=2, solver="normal"):
     Ts = _hartley(src, w)
     Td = _hartley(dst, w)
     xs = matmul(homogeneous(src), Ts.T)
@@ -134,10 +140,31 @@ def _dlt(src, dst, w, iterations=2):
     sw = jnp.sqrt(w)[:, None]
     A = jnp.concatenate([r1 * sw, r2 * sw], axis=0)
     M = matmul(A.T, A)
-    evals, evecs = jnp.linalg.eigh(M)
-    h = evecs[:, 0]
+    if solver == "eigh":
+        evals, evecs = jnp.linalg.eigh(M)
+        h = evecs[:, 0]
+        basis = evecs[:, 1:]
+        cond = safe_div(evals[1], evals[-1], jnp.finfo(src.dtype).tiny)
+    else:
+        # Fix the gauge h9 = 1: in coordinates centred on the points, h9 = 0 would send the centroid of
+        # src to infinity, which no view of a plane in front of the camera does.  Then A h = 0 is the
+        # least-squares problem M8 h8 = -m9 (M8 = M[:8, :8]), an 8x8 Cholesky solve.
+        scale = jnp.trace(M) / 9.0
+        M8 = M[:8, :8] / scale
+        h8, _ = cholesky_solve(M8, -M[:8, 8] / scale)
+        h = jnp.concatenate([h8, jnp.ones((1,), h8.dtype)])
+        h = h / jnp.sqrt(jnp.sum(h * h))
+        basis = None  # steps in h1..h8 (the gauge's coordinates)
+        # M8's smallest eigenvalue by inverse iteration (fast where it matters: near singular), over trace(M).
+        x = jnp.full((8,), 8.0**-0.5, h8.dtype)
+        inv_norm = jnp.ones((), h8.dtype)
+        for _ in range(3):
+            y, _ = cholesky_solve(M8, x)
+            inv_norm = jnp.sqrt(jnp.sum(y * y))
+            x = y / inv_norm
+        cond = safe_div(jnp.ones((), h8.dtype), 9.0 * inv_norm, jnp.finfo(src.dtype).tiny)
     if iterations:
-        h = _refine(h, evecs[:, 1:], xs, xd, w, iterations)
+        h = _refine(h, basis, xs, xd, w, iterations)
     Hn = h.reshape(3, 3)
     # Undo the normalisations: H = Td^-1 Hn Ts (Td is a similarity: closed-form inverse).
     s = Td[0, 0]
@@ -146,11 +173,11 @@ def _dlt(src, dst, w, iterations=2):
     )
     H = matmul(Td_inv, matmul(Hn, Ts))
     H = H / jnp.sqrt(jnp.sum(H * H))
-    cond = safe_div(evals[1], evals[-1], jnp.finfo(src.dtype).tiny)
     return H, cond
 
 
-def estimate_homography(src, dst, weights=None, *, rel_tol=None, refine: int = 2) -> HomographyResult:
+def estimate_homography(src, dst, weights=None, *, rel_tol=None, refine: int = 2,
+                        solver: str = "normal") -> HomographyResult:
     """Normalised DLT for N >= 4 correspondences, dst ~ H src (eq. 1).
 
     Args:
@@ -162,6 +189,14 @@ def estimate_homography(src, dst, weights=None, *, rel_tol=None, refine: int = 2
         spread (default: 1e-6 in float32, 1e-10 in float64).
       refine: Gauss-Newton iterations on the geometric (transfer) error after
         the DLT (static; 0 gives the plain normalised DLT).
+      solver: (static) how the DLT's null vector is found. "normal": the
+        gauge h33 = 1 of the normalised problem and an 8x8 Cholesky solve of
+        its normal equations, in elementwise operations that fuse into a few
+        kernels on a GPU (the default; ``conditioning`` is then the smallest
+        eigenvalue of the 8x8 normal matrix over the trace of the 9x9 one);
+        "eigh": the smallest eigenvector of the 9x9 normal matrix by
+        ``jnp.linalg.eigh`` (``conditioning``: the second-smallest over the
+        largest eigenvalue).  They agree to rounding on well-posed input.
 
     Returns:
       HomographyResult(H, status, conditioning). H has unit Frobenius norm and
@@ -215,7 +250,9 @@ def estimate_homography(src, dst, weights=None, *, rel_tol=None, refine: int = 2
     src_u = jnp.where(bad_input, safe_src, src_c)
     dst_u = jnp.where(bad_input, safe_src, dst_c)
     w_u = jnp.where(bad_input, safe_wts, w_c)
-    H, cond = _dlt(src_u, dst_u, w_u, refine)
+    if solver not in ("normal", "eigh"):
+        raise ValueError(f"unknown solver {solver!r}; choose 'normal' or 'eigh'")
+    H, cond = _dlt(src_u, dst_u, w_u, refine, solver)
     ill = (~bad_input) & (cond < jnp.asarray(1e-7 if dtype == jnp.float32 else 1e-14, dtype))
 
     status = jnp.where(

@@ -43,10 +43,13 @@ from ._linalg import (
     apply_homography,
     check_matrix3,
     check_points,
+    det3,
+    inv3,
     matmul,
     safe_div,
     safe_sqrt,
     signed_area,
+    sym3_smallest_eigvec,
 )
 
 
@@ -142,7 +145,7 @@ def normaliser_matrix(nrm: Normaliser):
 def det_normalise(H):
     """H / cbrt(det H): det 1, so a Euclidean motion's real eigenvalue is 1."""
     check_matrix3("H", H)
-    det = jnp.linalg.det(H)
+    det = det3(H)
     tiny = jnp.finfo(H.dtype).tiny
     c = jnp.cbrt(jnp.where(jnp.abs(det) > tiny, det, 1.0))
     return H / c
@@ -168,7 +171,7 @@ def affine_rectifier(ell):
 
 def similarity_residuals(H_S, A):
     """The three left-hand sides of eq. (8) for E = H_S A H_S^-1 (A with a33 = 1)."""
-    E = matmul(H_S, matmul(A, jnp.linalg.inv(H_S)))
+    E = matmul(H_S, matmul(A, inv3(H_S)))
     return jnp.stack([E[0, 0] - E[1, 1], E[0, 1] + E[1, 0], E[0, 0] * E[1, 1] - E[0, 1] * E[1, 0] - 1.0])
 
 
@@ -270,7 +273,7 @@ def rectify_frame(H_q, target_q, *, translation_tol=None, identity_tol=None) -> 
 def dual_conic(T):
     """C* = T^-1 diag(1, 1, 0) T^-T, scaled to unit Frobenius norm (PSD)."""
     check_matrix3("T", T)
-    Ti = jnp.linalg.inv(T)
+    Ti = inv3(T)
     C = matmul(Ti[:, :2], Ti[:, :2].T)
     return C / jnp.sqrt(jnp.sum(C * C))
 
@@ -278,8 +281,8 @@ def dual_conic(T):
 def rectifier_from_conic(C, target_q):
     """Invert dual_conic: the similarity rectifier T whose dual conic is C.
 
-    ell is C's null vector (its smallest eigenvector; C is only 3x3 and this
-    runs once per camera frame at most); then C_A = H_A C H_A^T has the
+    ell is C's null vector (its smallest eigenvector, in closed form:
+    ``_linalg.sym3_smallest_eigvec``; this runs once per camera frame); then C_A = H_A C H_A^T has the
     2x2 block K K^T, and H_S's linear part is K^-1 (a closed-form 2x2
     Cholesky factor, lower triangular like eq. (7)'s H_S).
     """
@@ -287,8 +290,7 @@ def rectifier_from_conic(C, target_q):
     dtype = C.dtype
     tiny = jnp.finfo(dtype).tiny
     C = 0.5 * (C + C.T)
-    _, vecs = jnp.linalg.eigh(C)
-    ell = vecs[:, 0]
+    ell = sym3_smallest_eigvec(C)
     ell = safe_div(ell, ell[2], tiny)
     H_A = affine_rectifier(ell)
     CA = matmul(H_A, matmul(C, H_A.T))

@@ -1,0 +1,84 @@
+"""The closed forms the rollout uses once per frame (vision/_linalg.py), against numpy in float64."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from pushvs_jax import HomographyStatus, estimate_homography
+from pushvs_jax.vision._linalg import cholesky_solve, det3, inv3, matmul, sym3_smallest_eigvec
+
+
+def test_det_inv_matmul_match_numpy():
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        M = rng.normal(size=(3, 3))
+        assert abs(float(det3(jnp.asarray(M))) - np.linalg.det(M)) < 1e-12 * max(1.0, abs(np.linalg.det(M)))
+        np.testing.assert_allclose(np.asarray(inv3(jnp.asarray(M))), np.linalg.inv(M), rtol=1e-9, atol=1e-9)
+        for a_shape, b_shape in [((3, 3), (3, 3)), ((8, 3), (3,)), ((3,), (3, 4)), ((16, 9), (9, 8)), ((5,), (5,))]:
+            a, b = rng.normal(size=a_shape), rng.normal(size=b_shape)
+            np.testing.assert_allclose(np.asarray(matmul(jnp.asarray(a), jnp.asarray(b))), a @ b, rtol=1e-12, atol=1e-12)
+
+
+def test_cholesky_solve_and_pivots():
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        A = rng.normal(size=(8, 11))
+        A = A @ A.T
+        b = rng.normal(size=8)
+        x, piv = cholesky_solve(jnp.asarray(A), jnp.asarray(b))
+        np.testing.assert_allclose(np.asarray(x), np.linalg.solve(A, b), rtol=1e-8)
+        # The squared pivots multiply to the determinant.
+        assert np.isclose(np.prod(np.asarray(piv)), np.linalg.det(A), rtol=1e-8)
+    # Singular: a pivot is not positive, and the result stays finite.
+    v = rng.normal(size=(8, 3))
+    x, piv = cholesky_solve(jnp.asarray(v @ v.T), jnp.asarray(rng.normal(size=8)))
+    assert np.all(np.isfinite(np.asarray(x))) and float(jnp.min(piv)) < 1e-10
+
+
+@pytest.mark.parametrize("noise", [0.0, 1e-6, 1e-3])
+def test_smallest_eigvec_of_dual_conics(noise):
+    rng = np.random.default_rng(2)
+    for _ in range(50):
+        T = rng.normal(size=(3, 3)) + 2 * np.eye(3)
+        Ti = np.linalg.inv(T)
+        C = Ti[:, :2] @ Ti[:, :2].T
+        C /= np.linalg.norm(C)
+        E = rng.normal(size=(3, 3)) * noise
+        C = C + E @ E.T
+        v = np.asarray(sym3_smallest_eigvec(jnp.asarray(C)))
+        w, V = np.linalg.eigh(C)
+        if w[1] < 1e-4 * w[2] or w[1] < 1e3 * max(w[0], 1e-15):
+            continue  # near rank 1 (T near singular), or no gap: the null vector itself is ill-defined
+        assert 1 - abs(v @ V[:, 0]) < 1e-10
+
+
+def test_smallest_eigvec_gradient_finite_when_large_eigenvalues_meet():
+    # A fronto-parallel dual conic: eigenvalues (a, a, 0).  The trigonometric closed form has no gradient there.
+    C = jnp.diag(jnp.array([1.0, 1.0, 0.0])) / jnp.sqrt(2.0)
+    g = jax.grad(lambda c: sym3_smallest_eigvec(c)[2])(C)
+    assert bool(jnp.all(jnp.isfinite(g)))
+
+
+def test_homography_solvers_agree():
+    rng = np.random.default_rng(3)
+    est_n = jax.jit(jax.vmap(lambda s, d: estimate_homography(s, d, solver="normal")))
+    est_e = jax.jit(jax.vmap(lambda s, d: estimate_homography(s, d, solver="eigh")))
+    srcs, dsts = [], []
+    for _ in range(50):
+        H = np.eye(3)
+        H[:2, :2] += rng.normal(size=(2, 2)) * 0.2
+        H[:2, 2] = rng.uniform(-50, 50, size=2)
+        H[2, :2] = rng.uniform(-1e-3, 1e-3, size=2)
+        src = rng.uniform(0, 640, size=(8, 2))
+        ph = np.c_[src, np.ones(8)] @ H.T
+        srcs.append(src), dsts.append(ph[:, :2] / ph[:, 2:] + rng.normal(size=(8, 2)) * 0.3)
+    a, b = est_n(jnp.asarray(np.stack(srcs)), jnp.asarray(np.stack(dsts))), est_e(jnp.asarray(np.stack(srcs)), jnp.asarray(np.stack(dsts)))
+    assert np.all(np.asarray(a.status) == HomographyStatus.OK) and np.all(np.asarray(b.status) == HomographyStatus.OK)
+    Ha = np.asarray(a.H) / np.asarray(a.H)[:, 2:, 2:]
+    Hb = np.asarray(b.H) / np.asarray(b.H)[:, 2:, 2:]
+    # Both refine the same geometric error to its minimum.
+    np.testing.assert_allclose(Ha, Hb, rtol=1e-6, atol=1e-8)
+    assert np.all(np.asarray(a.conditioning) > 1e-4)
+    with pytest.raises(ValueError, match="solver"):
+        estimate_homography(jnp.asarray(srcs[0]), jnp.asarray(dsts[0]), solver="svd")
