@@ -22,7 +22,8 @@ for part in $parts; do
     ideal)
       $P bench --backend ideal --sizes ${IDEAL_SIZES:-16384 65536 262144} --horizon-s 90 \
         --horizons 10 --horizon-batch ${IDEAL_HBATCH:-65536} --repeats 3 --out "$w/ideal.json" \
-        --profile "$w/prof_ideal" --profile-horizon-s 10 --profile-linalg 262144 > "$out/ideal.txt" 2>&1 ;;
+        $([ "${PROFILE:-1}" = 1 ] && echo --profile "$w/prof_ideal" --profile-horizon-s 10 --profile-linalg 262144) \
+        > "$out/ideal.txt" 2>&1 ;;
     mjx)
       $P bench --backend mjx --sizes ${MJX_SIZES:-4096 65536} --horizon-s 2 --repeats 3 --c-engine-batch 2048 \
         --set control.preset=sticking --out "$w/mjx.json" > "$out/mjx.txt" 2>&1 ;;
