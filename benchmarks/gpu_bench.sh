@@ -28,7 +28,7 @@ for part in $parts; do
       $P bench --backend mjx --sizes ${MJX_SIZES:-4096 65536} --horizon-s 2 --repeats 3 --c-engine-batch 2048 \
         --set control.preset=sticking --out "$w/mjx.json" > "$out/mjx.txt" 2>&1 ;;
     million)
-      $P run sweeps/million.toml --out "$w/million" --no-plots --no-progress > "$out/million.txt" 2>&1 ;;
+      $P run sweeps/million.toml --full --out "$w/million" --no-plots --no-progress > "$out/million.txt" 2>&1 ;;
     baseline)
       (cd "$root/_baseline" && $P bench --backend ideal --sizes ${BASE_SIZES:-16384 65536} --horizon-s 90 \
         --repeats 1 --out "$w/base_ideal.json" > "$out/base.txt" 2>&1) ;;

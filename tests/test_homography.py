@@ -65,7 +65,8 @@ def test_exact_float64_clustered():
             assert h_error(res.H[k], H) < bound, w
 
 
-def test_float32_reprojection():
+@pytest.mark.parametrize("solver", ["eigh", "normal"])
+def test_float32_reprojection(solver):
     """Float32: the reprojection error stays below 5e-3 px for points spread over 640 px.
 
     Measured over these 200 cases: median 6e-5 px, worst 8e-4 px (plain DLT
@@ -83,8 +84,9 @@ def test_float32_reprojection():
             Hs.append(H), srcs.append(src)
     srcs = np.stack(srcs)
     dsts = np.stack([apply(H, s) for H, s in zip(Hs, srcs)])
-    res = est_batch(jnp.asarray(srcs, jnp.float32), jnp.asarray(dsts, jnp.float32))
-    assert res.H.dtype == jnp.float32
+    est32 = jax.jit(jax.vmap(lambda s, d: estimate_homography(s, d, solver=solver)))
+    res = est32(jnp.asarray(srcs, jnp.float32), jnp.asarray(dsts, jnp.float32))
+    assert res.H.dtype == jnp.float32 and np.all(np.asarray(res.status) == HomographyStatus.OK)
     err = jax.vmap(reprojection_error)(res.H.astype(jnp.float64), jnp.asarray(srcs), jnp.asarray(dsts))
     worst = float(jnp.max(err))
     assert worst < 5e-3, worst

@@ -6,10 +6,20 @@ import numpy as np
 import pytest
 
 from pushvs_jax import HomographyStatus, estimate_homography
+from pushvs_jax.vision import _linalg
 from pushvs_jax.vision._linalg import cholesky_solve, det3, inv3, matmul, sym3_smallest_eigvec
 
 
-def test_det_inv_matmul_match_numpy():
+@pytest.fixture(params=["fused", "library"])
+def style(request):
+    """Both kernel styles (on a CPU, "auto" is "library"); restored afterwards."""
+    old = _linalg._kernels
+    _linalg.set_kernels(request.param)
+    yield request.param
+    _linalg.set_kernels(old)
+
+
+def test_det_inv_matmul_match_numpy(style):
     rng = np.random.default_rng(0)
     for _ in range(20):
         M = rng.normal(size=(3, 3))
@@ -82,3 +92,40 @@ def test_homography_solvers_agree():
     assert np.all(np.asarray(a.conditioning) > 1e-4)
     with pytest.raises(ValueError, match="solver"):
         estimate_homography(jnp.asarray(srcs[0]), jnp.asarray(dsts[0]), solver="svd")
+
+
+def test_kernel_style_setting():
+    old = _linalg._kernels
+    try:
+        _linalg.set_kernels("auto")
+        assert _linalg.kernels() == ("library" if jax.default_backend() == "cpu" else "fused")
+        with pytest.raises(ValueError, match="kernel style"):
+            _linalg.set_kernels("fast")
+    finally:
+        _linalg.set_kernels(old)
+
+
+def test_rollouts_agree_across_kernel_styles():
+    """The closed loop with the GPU's kernels (run here on the CPU) against the CPU's: same outcome, same numbers."""
+    import functools
+
+    from pushvs_jax.loop import rollout
+    from pushvs_jax.study.config import load_config
+    from pushvs_jax.study.experiment import params_from_config, settings_from_config
+
+    cfg = load_config(None, ["run.horizon_s=4.0", "run.dtype=float64"])
+    settings = settings_from_config(cfg, record=False)
+    p = params_from_config(cfg)
+    out = {}
+    old = _linalg._kernels
+    try:
+        for s in ("fused", "library"):
+            _linalg.set_kernels(s)
+            out[s] = jax.jit(jax.vmap(functools.partial(rollout, settings=settings)))(p)[0]
+    finally:
+        _linalg.set_kernels(old)
+    a, b = out["fused"], out["library"]
+    np.testing.assert_array_equal(np.asarray(a.failure), np.asarray(b.failure))
+    for f in ("final_pos_err", "final_ori_err", "delta", "max_abs_alpha", "min_push_speed"):
+        np.testing.assert_allclose(np.asarray(getattr(a, f)), np.asarray(getattr(b, f)), rtol=1e-7, atol=1e-9, err_msg=f)
+    assert np.all(np.asarray(a.rho0 - a.final_pos_err) > 0.05)  # the objects moved: a real comparison

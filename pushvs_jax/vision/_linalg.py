@@ -7,6 +7,7 @@ cost about half a pixel at image scale, which the rectifier then amplifies.
 from __future__ import annotations
 
 import functools
+import os
 
 import jax
 import jax.numpy as jnp
@@ -14,19 +15,52 @@ import jax.numpy as jnp
 _matmul_highest = functools.partial(jnp.matmul, precision=jax.lax.Precision.HIGHEST)
 _UNROLL_K = 32
 
+# ---------------------------------------------------------------- kernel style
+# "fused": the per-frame linear algebra written out in elementwise operations (unrolled small products, an
+#   unrolled 8x8 Cholesky, the homography's normal equations): few, large fused kernels on a GPU, where every
+#   library call (dot, LU, eigh) is a launch of its own; but a larger program, slower to compile.
+# "library": jnp.matmul, jnp.linalg.solve and eigh: compact programs that compile about twice as fast, and
+#   run as fast on a CPU.
+# "auto" (default): "library" on a CPU, "fused" on any accelerator.  Both compute the same functions (they
+#   agree to rounding; tests/test_linalg_closed_forms.py).  Read at trace time: set it before the first
+#   compilation (``set_kernels`` or the environment variable PUSHVS_VISION_KERNELS).
+_KERNEL_STYLES = ("auto", "fused", "library")
+_kernels = os.environ.get("PUSHVS_VISION_KERNELS", "auto")
+if _kernels not in _KERNEL_STYLES:
+    raise ValueError(f"PUSHVS_VISION_KERNELS={_kernels!r}: choose one of {_KERNEL_STYLES}")
+
+
+def set_kernels(style: str) -> None:
+    """Choose the vision's kernel style: "auto", "fused" or "library" (see above); compiled functions keep theirs."""
+    global _kernels
+    if style not in _KERNEL_STYLES:
+        raise ValueError(f"unknown kernel style {style!r}; choose one of {_KERNEL_STYLES}")
+    _kernels = style
+
+
+def kernels() -> str:
+    """The kernel style in force: "fused" or "library"."""
+    if _kernels == "auto":
+        return "library" if jax.default_backend() == "cpu" else "fused"
+    return _kernels
+
+
+def fused() -> bool:
+    return kernels() == "fused"
+
 
 def matmul(a, b):
     """a @ b at full float32 precision for the vision's small matrices (vectors and 2-D only).
 
-    For a contraction of at most 32 terms the product is written out as a sum of
-    broadcast products: elementwise operations, which fuse with their
+    With the "fused" kernel style and a contraction of at most 32 terms, the
+    product is written out as a sum of broadcast products: elementwise operations, which fuse with their
     neighbours under vmap, where a batched dot of 3x3 matrices is a library
     call per product on a GPU (and TF32 there unless told otherwise).
     Otherwise ``jnp.matmul`` at HIGHEST precision.
     """
     a = jnp.asarray(a)
     b = jnp.asarray(b)
-    if a.ndim in (1, 2) and b.ndim in (1, 2) and a.shape[-1] == b.shape[0] and a.shape[-1] <= _UNROLL_K:
+    if fused() and a.ndim in (1, 2) and b.ndim in (1, 2) and a.shape[-1] == b.shape[0] and a.shape[-1] <= _UNROLL_K:
         K = a.shape[-1]
         if a.ndim == 2 and b.ndim == 2:
             terms = [a[:, k:k + 1] * b[k:k + 1, :] for k in range(K)]

@@ -3,8 +3,8 @@
 ``estimate_homography(src, dst)`` returns H with dst ~ H @ src (any scale) and
 a status code.  It is a pure JAX function of one unbatched sample: no host
 callbacks, no SVD (the normal equations of the DLT in the gauge h33 = 1, an
-8x8 Cholesky solve unrolled into elementwise operations; ``solver="eigh"``
-takes the 9x9 normal matrix's smallest eigenvector instead), so it can sit
+8x8 Cholesky solve unrolled into elementwise operations, or the 9x9 normal
+matrix's smallest eigenvector by ``eigh``: ``solver``), so it can sit
 inside a compiled rollout and be vmapped.
 
 Degenerate inputs are flagged, never turned silently into NaN: the estimate
@@ -21,7 +21,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from ._linalg import check_points, cholesky_solve, homogeneous, matmul, safe_div
+from ._linalg import check_points, cholesky_solve, fused, homogeneous, matmul, safe_div
 
 
 class HomographyStatus(enum.IntEnum):
@@ -99,7 +99,9 @@ def _refine(h, basis, xs, xd, w, iterations):
     H has no preferred scale: with the "eigh" solver the steps stay in the
     orthogonal complement of h (the other eigenvectors of the normal
     matrix, ``basis``); with "normal" (``basis`` None) in h1..h8, the gauge
-    h9 fixed.  The iterations are unrolled (straight-line code, no loop).
+    h9 fixed.  With the "fused" kernel style the iterations are unrolled
+    (straight-line code, no loop) and the 8x8 solves are unrolled Cholesky
+    factorisations; with "library", a scan over ``jnp.linalg.solve``.
     """
 
     def residual(h):
@@ -115,14 +117,17 @@ def _refine(h, basis, xs, xd, w, iterations):
         J = jax.jacfwd(residual)(h)
         J = J[:, :8] if basis is None else matmul(J, basis)
         JtJ = matmul(J.T, J)
-        d, _ = cholesky_solve(JtJ, -matmul(J.T, r), jitter=1e-12)
+        if fused():
+            d, _ = cholesky_solve(JtJ, -matmul(J.T, r), jitter=1e-12)
+        else:
+            d = jnp.linalg.solve(JtJ + 1e-12 * jnp.eye(JtJ.shape[0], dtype=JtJ.dtype), -matmul(J.T, r))
         h_new = h + (jnp.concatenate([d, jnp.zeros((1,), d.dtype)]) if basis is None else matmul(basis, d))
         # Keep the step only if it lowers the error (Gauss-Newton can overshoot).
         better = jnp.sum(residual(h_new) ** 2) <= jnp.sum(r**2)
         h_new = jnp.where(better, h_new, h)
         return h_new / jnp.sqrt(jnp.sum(h_new**2)), None
 
-    h, _ = jax.lax.scan(step, h, None, length=iterations, unroll=True)
+    h, _ = jax.lax.scan(step, h, None, length=iterations, unroll=fused())
     return h
 
 
@@ -151,18 +156,13 @@ def _dlt(src, dst, w, iterations=2, solver="normal"):
         # least-squares problem M8 h8 = -m9 (M8 = M[:8, :8]), an 8x8 Cholesky solve.
         scale = jnp.trace(M) / 9.0
         M8 = M[:8, :8] / scale
-        h8, _ = cholesky_solve(M8, -M[:8, 8] / scale)
+        h8, piv = cholesky_solve(M8, -M[:8, 8] / scale)
         h = jnp.concatenate([h8, jnp.ones((1,), h8.dtype)])
         h = h / jnp.sqrt(jnp.sum(h * h))
         basis = None  # steps in h1..h8 (the gauge's coordinates)
-        # M8's smallest eigenvalue by inverse iteration (fast where it matters: near singular), over trace(M).
-        x = jnp.full((8,), 8.0**-0.5, h8.dtype)
-        inv_norm = jnp.ones((), h8.dtype)
-        for _ in range(3):
-            y, _ = cholesky_solve(M8, x)
-            inv_norm = jnp.sqrt(jnp.sum(y * y))
-            x = y / inv_norm
-        cond = safe_div(jnp.ones((), h8.dtype), 9.0 * inv_norm, jnp.finfo(src.dtype).tiny)
+        # The smallest squared pivot bounds M8's smallest eigenvalue from above (each is the last pivot of a
+        # leading block); it falls to ~0 when the null space of M is not one-dimensional.  Over trace(M) / 9.
+        cond = jnp.maximum(jnp.min(piv), 0.0) / 9.0
     if iterations:
         h = _refine(h, basis, xs, xd, w, iterations)
     Hn = h.reshape(3, 3)
@@ -177,7 +177,7 @@ def _dlt(src, dst, w, iterations=2, solver="normal"):
 
 
 def estimate_homography(src, dst, weights=None, *, rel_tol=None, refine: int = 2,
-                        solver: str = "normal") -> HomographyResult:
+                        solver: str | None = None) -> HomographyResult:
     """Normalised DLT for N >= 4 correspondences, dst ~ H src (eq. 1).
 
     Args:
@@ -189,11 +189,14 @@ def estimate_homography(src, dst, weights=None, *, rel_tol=None, refine: int = 2
         spread (default: 1e-6 in float32, 1e-10 in float64).
       refine: Gauss-Newton iterations on the geometric (transfer) error after
         the DLT (static; 0 gives the plain normalised DLT).
-      solver: (static) how the DLT's null vector is found. "normal": the
+      solver: (static) how the DLT's null vector is found; None: "normal"
+        with the "fused" kernel style (``_linalg.kernels``: the default on a
+        GPU), "eigh" with "library" (the default on a CPU). "normal": the
         gauge h33 = 1 of the normalised problem and an 8x8 Cholesky solve of
         its normal equations, in elementwise operations that fuse into a few
-        kernels on a GPU (the default; ``conditioning`` is then the smallest
-        eigenvalue of the 8x8 normal matrix over the trace of the 9x9 one);
+        kernels on a GPU (``conditioning`` is then the smallest
+        squared pivot of the 8x8 normal matrix's Cholesky factor over the
+        trace of the 9x9 one, an upper bound of its smallest eigenvalue over that trace);
         "eigh": the smallest eigenvector of the 9x9 normal matrix by
         ``jnp.linalg.eigh`` (``conditioning``: the second-smallest over the
         largest eigenvalue).  They agree to rounding on well-posed input.
@@ -250,6 +253,8 @@ def estimate_homography(src, dst, weights=None, *, rel_tol=None, refine: int = 2
     src_u = jnp.where(bad_input, safe_src, src_c)
     dst_u = jnp.where(bad_input, safe_src, dst_c)
     w_u = jnp.where(bad_input, safe_wts, w_c)
+    if solver is None:
+        solver = "normal" if fused() else "eigh"
     if solver not in ("normal", "eigh"):
         raise ValueError(f"unknown solver {solver!r}; choose 'normal' or 'eigh'")
     H, cond = _dlt(src_u, dst_u, w_u, refine, solver)
