@@ -22,8 +22,11 @@ JAX device):
   constraint solver.  ``c_engine_accuracy`` reports how far these settings'
   box trajectory ends from a converged solve (100 iterations, tolerance
   1e-12) of the same rollout.
-* ``peak_bytes`` per rollout: the device's peak memory (GPU only; JAX's CPU
-  client reports none) over the batch.
+* ``peak_bytes_per_rollout``: the device's peak memory (GPU only; JAX's CPU
+  client reports none) over the batch; a high-water mark of the process, so
+  reported only for a batch at least as large as every earlier one.
+* ``program_bytes_per_rollout``: XLA's accounting of the compiled program's
+  memory (arguments, outputs, temporaries) over the batch, on any backend.
 
 Horizon scaling: with ``horizons``, the closed loop is timed at each horizon
 for the first batch size.  The results are printed as a table and written as
@@ -68,6 +71,27 @@ def _peak_bytes():
     return int(stats.get("peak_bytes_in_use", 0)) or None
 
 
+def _program_bytes(compiled):
+    """The compiled program's device memory (arguments + outputs + temporaries, bytes), from XLA's own accounting."""
+    try:
+        m = compiled.memory_analysis()
+        return int(m.argument_size_in_bytes + m.output_size_in_bytes + m.temp_size_in_bytes - m.alias_size_in_bytes)
+    except Exception:  # pragma: no cover - backend without a memory analysis
+        return None
+
+
+_PEAK_SEEN = [0]  # the largest batch measured so far in this process (peak_bytes_in_use is a high-water mark)
+
+
+def _per_rollout_peak(batch: int):
+    """The device's peak memory over this batch, or None when an earlier, larger batch set the high-water mark."""
+    if batch < _PEAK_SEEN[0]:
+        return None
+    _PEAK_SEEN[0] = batch
+    b = _peak_bytes()
+    return None if b is None else b / batch
+
+
 def _loop_params(cfg, batch: int):
     from .study.experiment import params_from_config
 
@@ -101,7 +125,8 @@ def bench_loop(cfg, backend: str, batch: int, horizon_s: float, repeats: int) ->
         "kind": backend, "batch": batch, "horizon_s": horizon_s, "compile_s": compile_s, "run_s": run_s,
         "rollouts_per_s": batch / run_s, "control_steps_per_s": batch * frames / run_s,
         "physics_steps_per_s": batch * frames * n_phys / run_s, "converged": float(np.mean(np.asarray(summary.converged))),
-        "peak_bytes_per_rollout": (lambda b: None if b is None else b / batch)(_peak_bytes()),
+        "peak_bytes_per_rollout": _per_rollout_peak(batch),
+        "program_bytes_per_rollout": (lambda b: None if b is None else b / batch)(_program_bytes(compiled)),
     }
 
 
@@ -143,7 +168,8 @@ def bench_floor(cfg, batch: int, horizon_s: float, repeats: int) -> dict:
     return {"kind": "floor", "batch": batch, "horizon_s": horizon_s, "compile_s": compile_s, "run_s": run_s,
             "rollouts_per_s": batch / run_s, "control_steps_per_s": batch * frames / run_s,
             "physics_steps_per_s": batch * frames * n_phys / run_s,
-            "peak_bytes_per_rollout": (lambda b: None if b is None else b / batch)(_peak_bytes())}
+            "peak_bytes_per_rollout": _per_rollout_peak(batch),
+            "program_bytes_per_rollout": (lambda b: None if b is None else b / batch)(_program_bytes(compiled))}
 
 
 def _c_initial(mj, cfg, batch):
@@ -284,7 +310,7 @@ def _g(v, nd=3):
 
 def format_table(result: dict) -> str:
     cols = ["kind", "batch", "horizon_s", "compile_s", "run_s", "rollouts_per_s", "control_steps_per_s",
-            "physics_steps_per_s", "peak_bytes_per_rollout"]
+            "physics_steps_per_s", "peak_bytes_per_rollout", "program_bytes_per_rollout"]
     lines = [f"device: {result['device']['kind']} ({result['device']['platform']}, {result['device']['count']} device(s), "
              f"{result['device']['cpu_threads']} CPU threads); {result['versions']}; {result['date']}",
              "| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]

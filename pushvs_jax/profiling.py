@@ -146,26 +146,10 @@ def stage_rates(cfg, batch: int, frames: int, repeats: int = 3) -> list[dict]:
     return rows
 
 
-def _chol_solve(A, b):
-    """Solve A x = b for a small SPD A by an unrolled Cholesky (elementwise ops only: it fuses under vmap)."""
-    n = A.shape[-1]
-    L = [[None] * n for _ in range(n)]
-    for j in range(n):
-        s = A[j, j] - sum(L[j][k] * L[j][k] for k in range(j))
-        L[j][j] = jnp.sqrt(jnp.maximum(s, 1e-30))
-        for i in range(j + 1, n):
-            L[i][j] = (A[i, j] - sum(L[i][k] * L[j][k] for k in range(j))) / L[j][j]
-    y = [None] * n
-    for i in range(n):
-        y[i] = (b[i] - sum(L[i][k] * y[k] for k in range(i))) / L[i][i]
-    x = [None] * n
-    for i in reversed(range(n)):
-        x[i] = (y[i] - sum(L[k][i] * x[k] for k in range(i + 1, n))) / L[i][i]
-    return jnp.stack(x)
-
-
 def linalg_rates(n: int = 1 << 18, repeats: int = 5, seed: int = 0) -> list[dict]:
     """Batched problems per second of small decompositions, float32, on random well-posed inputs."""
+    from .vision._linalg import cholesky_solve
+
     rng = np.random.default_rng(seed)
 
     def spd(k):
@@ -179,7 +163,7 @@ def linalg_rates(n: int = 1 << 18, repeats: int = 5, seed: int = 0) -> list[dict
         "eigh 3x3": (jax.jit(lambda m: jnp.linalg.eigh(m)[1][:, :, 0]), (m3,)),
         "solve 8x8": (jax.jit(lambda m, b: jnp.linalg.solve(m, b[..., None])[..., 0]), (m8, b8)),
         "inv 3x3": (jax.jit(jnp.linalg.inv), (m3,)),
-        "unrolled Cholesky solve 8x8": (jax.jit(jax.vmap(_chol_solve)), (m8, b8)),
+        "unrolled Cholesky solve 8x8": (jax.jit(jax.vmap(lambda a, b: cholesky_solve(a, b)[0])), (m8, b8)),
     }
     rows = []
     ref = np.linalg.solve(np.asarray(m8, np.float64)[:64], np.asarray(b8, np.float64)[:64, :, None])[..., 0]

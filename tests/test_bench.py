@@ -32,3 +32,25 @@ def test_bench_floor_and_c_engine_tiny():
     c = res["rows"][1]
     assert c["threads"] >= 1 and 0 <= c["c_engine_accuracy_m"] < c["c_engine_travel_m"]
     assert "C engine (batch 2" in format_table(res)
+
+
+def test_profile_pieces_tiny(tmp_path):
+    """The profiler's pieces at a tiny size: a trace summed by kernel, the vision stages, the linear-algebra rates."""
+    import jax
+    import jax.numpy as jnp
+
+    from pushvs_jax.profiling import format_profile, linalg_rates, stage_rates, trace_kernels
+
+    f = jax.jit(lambda x: jnp.sin(x) @ x.T)
+    tr = trace_kernels(f, (jnp.ones((64, 64)),), str(tmp_path / "trace"))
+    assert tr["wall_s"] > 0 and tr["kernels"] and tr["kernels"][0]["total_us"] >= tr["kernels"][-1]["total_us"]
+    tr.update(what="a test function", frames=1)
+    cfg = load_config(None, ["run.dtype=float64"])
+    stages = stage_rates(cfg, 2, 3, repeats=1)
+    assert [r["stage"] for r in stages] == ["camera", "homography", "vision"]
+    assert all(r["frames_per_s"] > 0 for r in stages)
+    lin = linalg_rates(16, repeats=1)
+    assert {r["op"] for r in lin} >= {"eigh 9x9", "unrolled Cholesky solve 8x8"}
+    assert next(r for r in lin if r["op"] == "unrolled Cholesky solve 8x8")["rel_err_vs_float64"] < 1e-5
+    text = format_profile({"trace": tr, "stages": stages, "linalg": lin})
+    assert "| kernel |" in text and "| stage (cumulative) |" in text and "problems/s" in text

@@ -105,27 +105,48 @@ def test_kernel_style_setting():
         _linalg.set_kernels(old)
 
 
-def test_rollouts_agree_across_kernel_styles():
-    """The closed loop with the GPU's kernels (run here on the CPU) against the CPU's: same outcome, same numbers."""
-    import functools
+def test_vision_over_a_push_agrees_across_kernel_styles():
+    """The vision front-end with the GPU's kernels (run here on the CPU) against the CPU's, frame by frame.
 
-    from pushvs_jax.loop import rollout
+    The object moves and turns through the default camera's view for 40 frames, with pixel noise; the fused
+    rectifier accumulates.  The vision is the only part of the loop that the kernel style changes (``_linalg``
+    is used nowhere else), so equal states mean equal rollouts; with "fused" as the CPU default too,
+    ``pushvs reproduce-paper`` gave the same 42.2 / 41.0 / 41.6 s as with "library".
+    """
+    from pushvs_jax.sim.camera import add_pixel_noise, project
+    from pushvs_jax.sim.scene import object_features_world
     from pushvs_jax.study.config import load_config
-    from pushvs_jax.study.experiment import params_from_config, settings_from_config
+    from pushvs_jax.study.experiment import params_from_config
+    from pushvs_jax.vision import RectifierMode, initial_rectifier_state, observe
 
-    cfg = load_config(None, ["run.horizon_s=4.0", "run.dtype=float64"])
-    settings = settings_from_config(cfg, record=False)
-    p = params_from_config(cfg)
-    out = {}
+    cfg = load_config(None, ["run.dtype=float64"])
+    p = jax.tree.map(lambda x: x[0], params_from_config(cfg))
+    t = jnp.linspace(0.0, 1.0, 40)
+    poses = jnp.stack([4.0 * (1 - t), -6.0 * (1 - t), jnp.deg2rad(-50.0) * (1 - t) ** 2], axis=1)
+    keys = jax.random.split(jax.random.PRNGKey(3), 41)
+
+    def see(pose, key):
+        px, _ = project(p.camera, object_features_world(pose, p.box, "corners"))
+        return add_pixel_noise(key, px, 0.3)
+
+    def run():
+        target = see(jnp.zeros(3), keys[0])
+
+        def frame(rect, x):
+            out = observe(target, see(*x), rect, RectifierMode.FUSED, 0.2)
+            return out.rectifier, jnp.stack([out.state.rho_bar, out.state.alpha_bar, out.state.phi_bar, out.status])
+
+        return jax.lax.scan(frame, initial_rectifier_state(jnp.float64), (poses, keys[1:]))[1]
+
     old = _linalg._kernels
+    out = {}
     try:
-        for s in ("fused", "library"):
-            _linalg.set_kernels(s)
-            out[s] = jax.jit(jax.vmap(functools.partial(rollout, settings=settings)))(p)[0]
+        for s_ in ("fused", "library"):
+            _linalg.set_kernels(s_)
+            out[s_] = np.asarray(jax.jit(run)())
     finally:
         _linalg.set_kernels(old)
     a, b = out["fused"], out["library"]
-    np.testing.assert_array_equal(np.asarray(a.failure), np.asarray(b.failure))
-    for f in ("final_pos_err", "final_ori_err", "delta", "max_abs_alpha", "min_push_speed"):
-        np.testing.assert_allclose(np.asarray(getattr(a, f)), np.asarray(getattr(b, f)), rtol=1e-7, atol=1e-9, err_msg=f)
-    assert np.all(np.asarray(a.rho0 - a.final_pos_err) > 0.05)  # the objects moved: a real comparison
+    np.testing.assert_array_equal(a[:, 3], b[:, 3])
+    assert np.all(a[5:, 3] == 0)  # a similarity rectifier after the first turning frames: a real comparison
+    np.testing.assert_allclose(a[:, :3], b[:, :3], rtol=1e-8, atol=1e-10)
