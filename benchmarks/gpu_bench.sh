@@ -33,7 +33,7 @@ for part in $parts; do
       (cd "$root/_baseline" && $P bench --backend ideal --sizes ${BASE_SIZES:-16384 65536} --horizon-s 90 \
         --repeats 1 --out "$w/base_ideal.json" > "$out/base.txt" 2>&1) ;;
     check)
-      $P run .gpucheck/gpucheck.toml --out "$w/gpucheck" --no-plots --no-progress > "$out/check.txt" 2>&1
+      $P run benchmarks/gpucheck.toml --out "$w/gpucheck" --no-plots --no-progress > "$out/check.txt" 2>&1
       python3 - "$w/gpucheck" >> "$out/check.txt" 2>&1 <<'PY'
 import sys
 import numpy as np, pushvs_jax

@@ -61,16 +61,6 @@ def _timed(fn, *args, repeats: int):
     return statistics.median(ts), out
 
 
-def _peak_bytes():
-    try:
-        stats = jax.devices()[0].memory_stats()
-    except Exception:  # pragma: no cover - backend without memory stats
-        return None
-    if not stats:
-        return None
-    return int(stats.get("peak_bytes_in_use", 0)) or None
-
-
 def _program_bytes(compiled):
     """The compiled program's device memory (arguments + outputs + temporaries, bytes), from XLA's own accounting."""
     try:
@@ -88,8 +78,10 @@ def _per_rollout_peak(batch: int):
     if batch < _PEAK_SEEN[0]:
         return None
     _PEAK_SEEN[0] = batch
-    b = _peak_bytes()
-    return None if b is None else b / batch
+    from .study.sweep import _peak_device_bytes
+
+    b = _peak_device_bytes(jax.devices()[:1])
+    return None if b <= 0 else b / batch
 
 
 def _loop_params(cfg, batch: int):
@@ -337,16 +329,16 @@ def format_table(result: dict) -> str:
             c = c_rows[0]
             lines.append(f"batch {b}: {'MJX closed loop' if kind == 'mjx' else 'MJX floor'} / C engine "
                          f"({c['threads']} threads) physics steps/s = {r['physics_steps_per_s'] / c['physics_steps_per_s']:.2f}")
-    hz = sorted((r for r in result["rows"] if r.get("series") == "horizon" or
-                 (r["kind"] in ("ideal", "mjx") and any(h.get("series") == "horizon" and h["kind"] == r["kind"]
-                                                      and h["batch"] == r["batch"] for h in result["rows"]))),
-                key=lambda r: (r["kind"], r["horizon_s"]))
     for kind in ("ideal", "mjx"):
-        pts = [(r["horizon_s"], r["run_s"]) for r in hz if r["kind"] == kind]
+        series = [r for r in result["rows"] if r["kind"] == kind and r.get("series") == "horizon"]
+        if not series:
+            continue
+        hb = series[0]["batch"]  # the horizon series' batch; a main row at that batch is one more point
+        pts = sorted({r["horizon_s"]: r["run_s"] for r in result["rows"] if r["kind"] == kind and r["batch"] == hb}.items())
         if len(pts) >= 2:
             (h0, t0), (h1, t1) = pts[0], pts[-1]
             slope = (t1 - t0) / (h1 - h0)
-            lines.append(f"{kind}, batch {hz[0]['batch']}: run time = {t0 - slope * h0:.3g} s + {slope:.3g} s per simulated second "
+            lines.append(f"{kind}, batch {hb}: run time = {t0 - slope * h0:.3g} s + {slope:.3g} s per simulated second "
                          f"(fit through horizons {h0:g} and {h1:g} s)")
     return "\n".join(lines)
 

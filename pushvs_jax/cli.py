@@ -199,7 +199,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--backend", choices=["ideal", "mjx", "all"], default="all")
     b.add_argument("--sizes", type=int, nargs="+", default=[1024, 4096], help="batch sizes (default: 1024 4096)")
     b.add_argument("--horizon-s", type=float, default=10.0, help="simulated seconds per rollout (default: 10)")
-    b.add_argument("--horizons", type=float, nargs="+", default=None, help="also time these horizons at the first batch size")
+    b.add_argument("--horizons", type=float, nargs="+", default=None, help="also time these horizons, at --horizon-batch rollouts")
     b.add_argument("--horizon-batch", type=int, default=None, help="batch of the horizon series (default: the first size)")
     b.add_argument("--c-engine-batch", type=int, default=None, help="rollouts of the C-engine baseline (default: the first size)")
     b.add_argument("--repeats", type=int, default=3, help="timed calls per measurement, median reported (default: 3)")

@@ -25,7 +25,6 @@ import glob
 import gzip
 import json
 import os
-import statistics
 import time
 
 import jax
@@ -36,13 +35,9 @@ __all__ = ["trace_kernels", "stage_rates", "linalg_rates", "format_profile"]
 
 
 def _median_time(fn, *args, repeats=3):
-    jax.block_until_ready(fn(*args))
-    ts = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        ts.append(time.perf_counter() - t0)
-    return statistics.median(ts)
+    from .bench import _timed
+
+    return _timed(fn, *args, repeats=repeats)[0]
 
 
 def _device_events(trace):
