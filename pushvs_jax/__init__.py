@@ -9,33 +9,6 @@ Public API, by room (see the README for the architecture):
   ``project``, ``add_pixel_noise``, ...
 """
 
-import os as _os
-
-
-def _xla_cpu_workaround() -> None:
-    """Turn off XLA:CPU's YNNPACK fusions on jaxlib 0.10 (before any backend starts).
-
-    With them, the compiled rollout deadlocks on a CPU from a batch of about
-    1000 rollouts on (every thread waits; nothing runs): seen with jaxlib
-    0.10.2 on 2 cores, in the bench and in sweeps alike; batches of 768 and
-    below ran.  Without them the same program runs at every size.  Skipped
-    when XLA_FLAGS already names the option, or PUSHVS_KEEP_XLA_FLAGS is set.
-    """
-    flags = _os.environ.get("XLA_FLAGS", "")
-    if _os.environ.get("PUSHVS_KEEP_XLA_FLAGS") or "ynn_fusion_type" in flags:
-        return
-    try:
-        from importlib.metadata import version
-
-        jaxlib_version = version("jaxlib")
-    except Exception:  # pragma: no cover - jaxlib not installed as a distribution
-        return
-    if jaxlib_version.startswith("0.10."):
-        _os.environ["XLA_FLAGS"] = (flags + " --xla_cpu_experimental_ynn_fusion_type=").strip()
-
-
-_xla_cpu_workaround()
-
 from .vision import *  # noqa: E402,F401,F403
 from .vision import __all__ as _vision_all  # noqa: E402
 from .control import *  # noqa: E402,F401,F403

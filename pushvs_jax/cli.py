@@ -90,11 +90,8 @@ def _run(args) -> int:
         cfg = full_size(cfg)
     for _, v in variant_configs(cfg, args.config):  # every variant validated before any work
         require_backend(v)
-    try:
-        out = run_study(cfg, args.out, file=args.config, restart=args.restart, progress=not args.no_progress)
-    except KeyboardInterrupt:
-        print(f"\ninterrupted: finished chunks are kept in {args.out}; run the same command to continue", file=sys.stderr)
-        return 130
+    out = run_study(cfg, args.out, file=args.config, restart=args.restart, progress=not args.no_progress,
+                    stall_factor=args.stall_factor, stall_min_s=args.stall_min_s)
     for name, res in load_study(out).items():
         print("\n".join(_summary_lines(name, res)))
     print(f"results: pushvs_jax.load_results({str(out)!r})" if not cfg.sweep.variants else
@@ -112,11 +109,7 @@ def _optimize(args) -> int:
     cfg = _load(args)
     if args.out is None:
         args.out = os.path.join("out", "optimize_" + os.path.splitext(os.path.basename(args.config))[0])
-    try:
-        run_optimize(cfg, args.out, restart=args.restart, search=False if args.no_search else None, plot=not args.no_plots)
-    except KeyboardInterrupt:
-        print(f"\ninterrupted: the checkpoint in {args.out} is kept; run the same command to continue", file=sys.stderr)
-        return 130
+    run_optimize(cfg, args.out, restart=args.restart, search=False if args.no_search else None, plot=not args.no_plots)
     return 0
 
 
@@ -168,6 +161,8 @@ def _bench(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from .study.sweep import STALL_FACTOR, STALL_MIN_S
+
     p = argparse.ArgumentParser(prog="pushvs", description="Uncalibrated image-based pushing with two mobile robots, in JAX.")
     sub = p.add_subparsers(dest="command", required=True)
 
@@ -193,6 +188,11 @@ def build_parser() -> argparse.ArgumentParser:
     u.add_argument("--no-progress", action="store_true", help="no progress bar")
     u.add_argument("--full", action="store_true", help="the full-size sweep of the config's [sweep.full] table (GPU-sized)")
     u.add_argument("--no-plots", action="store_true", help="skip the figures (draw them later with pushvs plot DIR)")
+    u.add_argument("--stall-factor", type=float, default=STALL_FACTOR, metavar="F",
+                   help=f"a chunk that takes F times its expected time (the median chunk so far; the compile time for the "
+                        f"first) is abandoned and the run stopped, resumable (default: {STALL_FACTOR:g}; 0: no limit)")
+    u.add_argument("--stall-min-s", type=float, default=STALL_MIN_S, metavar="S",
+                   help=f"... but never before S seconds (default: {STALL_MIN_S:g})")
     u.set_defaults(func=_run)
 
     b = sub.add_parser("bench", help="throughput: closed loop (ideal, MJX), the MJX physics floor, MuJoCo's C engine")
@@ -246,26 +246,48 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _interrupted_note(args) -> str:
+    """What a Ctrl-C leaves behind, by command."""
+    out = getattr(args, "out", None)
+    if args.command == "run":
+        return f"the finished chunks are kept in {out}; run the same command to continue"
+    if args.command == "optimize":
+        return f"the checkpoint in {out} is kept; run the same command to continue"
+    return "every file written so far is complete"
+
+
 def main(argv=None) -> int:
+    """The ``pushvs`` command.  The command runs in a worker thread while this one waits: a Ctrl-C is seen at
+    once, even during a compile; the process then ends after the file being written (a second Ctrl-C: at once)
+    without the interpreter's teardown, which can crash while XLA still runs the abandoned call."""
+    from .runtime import INTERRUPT_EXIT, STALL_EXIT, Stalled, call_with_limit, exit_now, jaxlib_lapack_deadlock, wait_for_writes
     from .study.config import ConfigError
     from .study.experiment import BackendUnavailable
-
     from .study.sweep import RunDirConflict
 
     args = build_parser().parse_args(argv)
     if getattr(args, "command", None) == "run" and args.out is None:
         args.out = os.path.join("out", os.path.splitext(os.path.basename(args.config))[0])
+    warning = jaxlib_lapack_deadlock()
+    if warning:
+        print(f"warning: {warning}", file=sys.stderr)
     try:
-        return args.func(args)
+        return call_with_limit(lambda: args.func(args), limit_s=None, what=f"pushvs {args.command}")
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     except (BackendUnavailable, RunDirConflict) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except Stalled as e:
+        print(f"\nerror: {e}", file=sys.stderr)
+        exit_now(STALL_EXIT)
     except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+        print("\ninterrupt: stopping (Ctrl-C again to stop at once)", file=sys.stderr, flush=True)
+        wait_for_writes()
+        print(f"interrupted: {_interrupted_note(args)}", file=sys.stderr)
+        exit_now(INTERRUPT_EXIT)
+    return 0  # pragma: no cover - exit_now does not return
 
 
 if __name__ == "__main__":

@@ -8,7 +8,6 @@ figures, ``summary.json`` and ``trajectories.npz``.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import time
@@ -26,6 +25,7 @@ from ..loop import LoopSettings, RolloutParams, batched_rollout
 from ..sim.camera import look_at
 from ..vision import RectifierMode
 from .config import Config, config_to_dict
+from .io import write_json_atomic, write_npz_atomic
 
 
 class BackendUnavailable(RuntimeError):
@@ -210,12 +210,6 @@ def format_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-def _atomic_write(path: Path, write) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    write(tmp)
-    os.replace(tmp, path)
-
-
 def reproduce_paper(cfg: Config, out_dir: str | os.PathLike, *, plot: bool = True, log=print) -> dict:
     """Run the config's cases (by default the paper's three pushes); write figures, summary.json, trajectories.npz."""
     out = Path(out_dir)
@@ -278,11 +272,7 @@ def reproduce_paper(cfg: Config, out_dir: str | os.PathLike, *, plot: bool = Tru
     )
     if ref is not None:
         arrays.update(ideal_object_pose=ref["object_pose"], ideal_valid=ref["valid"])
-    def write_npz(p):
-        with open(p, "wb") as f:
-            np.savez_compressed(f, **arrays)
-
-    _atomic_write(out / "trajectories.npz", write_npz)
+    write_npz_atomic(out / "trajectories.npz", arrays, compressed=True)
     doc = {
         "cases": rows,
         "gains": {k: getattr(cfg.gains, k) for k in ("k_rho", "k_alpha", "k_phi", "k_omega", "feedforward")},
@@ -298,7 +288,7 @@ def reproduce_paper(cfg: Config, out_dir: str | os.PathLike, *, plot: bool = Tru
     }
     if ref is not None:
         doc["ideal_reference"] = {k: ref[k] for k in ("cases", "max_path_distance_m", "max_distance_at_equal_times_m")}
-    _atomic_write(out / "summary.json", lambda p: Path(p).write_text(json.dumps(doc, indent=2)))
+    write_json_atomic(out / "summary.json", doc)
     if plot:
         from ..plots import plot_all
 

@@ -51,7 +51,8 @@ from ..failures import FAILURE_NAMES
 from ..loop import batched_rollout, rollout
 from .config import Config, ConfigError, config_hash, config_to_dict
 from .experiment import condition_scales, params_from_config, require_backend, settings_from_config
-from .sweep import RunDirConflict, _atomic_json, _atomic_npz, _params_for_rows, _versions, design
+from .io import versions, write_json_atomic, write_npz_atomic
+from .sweep import RunDirConflict, design, params_for_rows
 
 __all__ = ["Problem", "build_problem", "gains_from_u", "u_from_gains", "objective", "value_and_grad_fn", "value_fn",
            "run_optimize", "random_search", "format_search_table"]
@@ -136,7 +137,7 @@ def _batch(cfg: Config, seed: int, samples: int, salt: int):
     c = cfg.replace(sweep=dataclasses.replace(cfg.sweep, seed=seed, samples=samples, variants=(), full=()))
     keys, values, case_idx = design(c)
     rows = np.arange(len(case_idx))
-    p = _params_for_rows(c, params_from_config(c), keys, values, case_idx, rows)
+    p = params_for_rows(c, params_from_config(c), keys, values, case_idx, rows)
     # Noise keys of their own per set (the sweep's keys depend on the row only).
     k0 = jax.random.fold_in(jax.random.PRNGKey(cfg.run.seed), salt)
     return p._replace(key=jax.vmap(lambda r: jax.random.fold_in(k0, r))(jnp.asarray(rows, jnp.uint32)))
@@ -385,8 +386,8 @@ def run_optimize(cfg: Config, out_dir, *, restart: bool = False, search: bool | 
     g0 = Gains(cfg.gains.k_rho, cfg.gains.k_alpha, cfg.gains.k_phi, cfg.gains.k_omega)
     u0 = jnp.asarray(u_from_gains(g0, cfg), dtype)
     n_train, n_held = int(problem.train.start.shape[0]), int(problem.heldout.start.shape[0])
-    _atomic_json(man, {"config_hash": h, "config": config_to_dict(cfg), "route": route, "n_train": n_train,
-                       "n_heldout": n_held, "versions": _versions(), "platform": jax.devices()[0].platform,
+    write_json_atomic(man, {"config_hash": h, "config": config_to_dict(cfg), "route": route, "n_train": n_train,
+                       "n_heldout": n_held, "versions": versions(), "platform": jax.devices()[0].platform,
                        "created": json.loads(man.read_text()).get("created") if man.exists() else time.strftime("%Y-%m-%dT%H:%M:%S%z")})
     opt = _optimizer(cfg)
     u, step, opt_state = u0, 0, opt.init(u0)
@@ -423,9 +424,9 @@ def run_optimize(cfg: Config, out_dir, *, restart: bool = False, search: bool | 
         history.append(rec)
         step += 1
         new += 1
-        _atomic_npz(ck, {"u": np.asarray(u), "step": np.asarray(step), "n_opt": np.asarray(len(jax.tree.leaves(opt_state))),
+        write_npz_atomic(ck, {"u": np.asarray(u), "step": np.asarray(step), "n_opt": np.asarray(len(jax.tree.leaves(opt_state))),
                          **{f"opt_{i}": np.asarray(x) for i, x in enumerate(jax.tree.leaves(opt_state))}})
-        _atomic_json(hist_path, {"route": route, "compile_s": compile_grad, "steps": history})
+        write_json_atomic(hist_path, {"route": route, "compile_s": compile_grad, "steps": history})
         gs = ", ".join(f"{x:.3f}" for x in rec["gains"])
         log(f"step {step:>3}/{o.steps}  J {J:9.4f}  (time {rec['terms']['soft_time']:.2f} s, final {rec['terms']['final']:.3f}, "
             f"pull {rec['terms']['pull']:.4f} m, cond {rec['terms']['conditions']:.4f})  |grad| {rec['grad_norm']:.3g}  "
@@ -463,7 +464,7 @@ def run_optimize(cfg: Config, out_dir, *, restart: bool = False, search: bool | 
                           "history": rs["history_J"], "heldout_objective": float(J_hs), "wall_s": rs["wall_s"],
                           "rollouts": rs["rollouts"], "compile_s": compile_val,
                           "gains": _gains_list(gains_from_u(jnp.asarray(rs["best_u"], dtype), cfg))}
-            _atomic_json(sp, search_doc)
+            write_json_atomic(sp, search_doc)
         rows.append({"method": "random search", "rollouts": search_doc["rollouts"], "train_objective": search_doc["train_objective"],
                      "heldout_objective": search_doc["heldout_objective"], "gains": search_doc["gains"],
                      "wall_s": search_doc["wall_s"], "compile_s": search_doc["compile_s"]})
@@ -501,7 +502,7 @@ def run_optimize(cfg: Config, out_dir, *, restart: bool = False, search: bool | 
     }
     if search_doc:
         summary["heldout_outcomes_search"] = _outcome_stats(outs[2][0])
-    _atomic_json(out / "summary.json", summary)
+    write_json_atomic(out / "summary.json", summary)
     (out / "table.txt").write_text(table + "\n")
     if plot:
         from .optimize_plots import plot_optimisation

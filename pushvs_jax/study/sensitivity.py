@@ -51,7 +51,7 @@ from ..loop import rollout
 from ..sim.camera import look_at
 from .config import Config, ConfigError, config_hash, config_to_dict
 from .optimize import build_problem, resolve_route, rollout_cost
-from .sweep import _atomic_json, _versions
+from .io import versions, write_json_atomic
 
 __all__ = ["PARAMS", "MEASURES", "SCALES", "nominal_placement", "camera_from_placement", "measures_fn", "jacobian_fn",
            "default_grid", "run_sensitivity", "format_table"]
@@ -226,9 +226,9 @@ def run_sensitivity(cfg: Config, out_dir, *, heights=None, tilts=None, plot: boo
            "scales": SCALES, "heights": heights, "tilts": tilts, "nominal": th0.tolist(), "n_rollouts": n,
            "gains": [float(x) for x in _gains(cfg)], "rows": rows, "compile_s": compile_s, "wall_s": wall,
            "most_fragile": [r["theta"][:2] for r in worst[:3]], "config_hash": config_hash(cfg),
-           "config": config_to_dict(cfg), "versions": _versions()}
+           "config": config_to_dict(cfg), "versions": versions()}
     out.mkdir(parents=True, exist_ok=True)
-    _atomic_json(out / "sensitivity.json", doc)
+    write_json_atomic(out / "sensitivity.json", doc)
     (out / "table.txt").write_text(table + "\n")
     if plot:
         plot_sensitivity(doc, out / "figures")

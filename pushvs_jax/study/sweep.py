@@ -28,8 +28,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -38,12 +36,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import __version__
 from ..loop import batched_rollout
+from ..runtime import Stalled, call_with_limit
 from .config import Config, config_hash, config_to_dict, variant_configs
 from .experiment import params_from_config, settings_from_config
+from .io import versions, write_json_atomic, write_npz_atomic
 
-__all__ = ["design", "run_sweep", "run_study", "load_results", "load_study", "Results", "RunDirConflict"]
+__all__ = ["design", "params_for_rows", "run_sweep", "stall_limit_s", "ChunkStalled", "run_study", "load_results", "load_study", "Results", "RunDirConflict"]
 
 MANIFEST = "manifest.json"
 STUDY = "study.json"
@@ -79,7 +78,7 @@ def design(cfg: Config) -> tuple[list[str], np.ndarray, np.ndarray]:
     return keys, values, idx[0].astype(np.int64)
 
 
-def _params_for_rows(cfg: Config, base, keys, values, case_idx, rows):
+def params_for_rows(cfg: Config, base, keys, values, case_idx, rows):
     """RolloutParams for the given rows (numpy rows of the design), the swept keys applied."""
     from ..sim.camera import look_at
 
@@ -123,38 +122,6 @@ def _params_for_rows(cfg: Config, base, keys, values, case_idx, rows):
     )
 
 
-def _atomic_npz(path: Path, arrays: dict) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        np.savez(f, **arrays)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
-def _atomic_json(path: Path, doc: dict) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(doc, indent=2))
-    os.replace(tmp, path)
-
-
-def _versions() -> dict:
-    out = {"pushvs_jax": __version__, "jax": jax.__version__, "numpy": np.__version__, "python": platform.python_version()}
-    try:
-        import jaxlib
-
-        out["jaxlib"] = jaxlib.__version__
-    except Exception:  # pragma: no cover
-        pass
-    try:
-        import mujoco
-
-        out["mujoco"] = mujoco.__version__
-    except Exception:  # pragma: no cover
-        pass
-    return out
-
-
 class _Progress:
     def __init__(self, total, done, stream=sys.stderr, enabled=True):
         self.total, self.done, self.stream, self.enabled = total, done, stream, enabled
@@ -177,11 +144,39 @@ class _Progress:
             self.stream.flush()
 
 
+STALL_FACTOR = 20.0  # a chunk slower than this many times its expected time has stalled ...
+STALL_MIN_S = 120.0  # ... but never before this many seconds
+COMPILE_LIMIT_S = 1800.0  # the compile (20-60 s as a rule) has stalled after this long
+
+
+class ChunkStalled(Stalled):
+    """A chunk (or the compile) made no progress within its limit; the finished chunks are kept."""
+
+
+def stall_limit_s(expected_s: float, factor: float | None = STALL_FACTOR, min_s: float = STALL_MIN_S) -> float | None:
+    """The time after which a chunk expected to take ``expected_s`` counts as stalled (None: no limit)."""
+    if factor is None or factor <= 0:
+        return None
+    return max(min_s, factor * expected_s)
+
+
 def run_sweep(cfg: Config, out_dir, *, restart: bool = False, progress: bool = True, max_chunks: int | None = None,
-              devices=None, log=print) -> Path:
+              devices=None, log=print, stall_factor: float | None = STALL_FACTOR, stall_min_s: float = STALL_MIN_S,
+              compile_limit_s: float | None = COMPILE_LIMIT_S) -> Path:
     """Run (or continue) the sweep of ``cfg`` into ``out_dir``; returns the directory.
 
     max_chunks: stop after computing this many new chunks (for tests and staged runs).
+    stall_factor, stall_min_s: a chunk that has not returned after
+        ``max(stall_min_s, stall_factor x its expected time)`` is abandoned and
+        ``ChunkStalled`` raised (the finished chunks are on disk: the same call
+        resumes).  The expected time is the median of this run's finished
+        chunks, and the compile time for the first one.  ``stall_factor=None``
+        turns the limit off.
+    compile_limit_s: the same for the compile (None: no limit).
+
+    Ctrl-C stops the run at once, except while a chunk is being written (it
+    is finished first; a second Ctrl-C stops at once, leaving no broken file):
+    ``KeyboardInterrupt`` is raised with every finished chunk on disk.
     """
     out = Path(out_dir)
     chunks_dir = out / CHUNKS
@@ -211,13 +206,13 @@ def run_sweep(cfg: Config, out_dir, *, restart: bool = False, progress: bool = T
     n_chunks = int(math.ceil(n / size))
     manifest = {
         "config_hash": h, "config": config_to_dict(cfg), "n_rollouts": n, "chunk": size, "n_chunks": n_chunks,
-        "axes": keys, "versions": _versions(), "devices": [str(d) for d in devices], "platform": devices[0].platform,
+        "axes": keys, "versions": versions(), "devices": [str(d) for d in devices], "platform": devices[0].platform,
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
     if man_path.exists():  # same config (checked above): keep the run's creation time
         manifest["created"] = json.loads(man_path.read_text()).get("created", manifest["created"])
-    _atomic_json(man_path, manifest)
-    _atomic_npz(out / "design.npz", {"values": values, "case": case_idx, "axes": np.asarray(keys, dtype=str)})
+    write_json_atomic(man_path, manifest)
+    write_npz_atomic(out / "design.npz", {"values": values, "case": case_idx, "axes": np.asarray(keys, dtype=str)})
 
     todo = [k for k in range(n_chunks) if not (chunks_dir / f"chunk_{k:05d}.npz").exists()]
     done_rollouts = n - sum(min(size, n - k * size) for k in todo)
@@ -232,7 +227,14 @@ def run_sweep(cfg: Config, out_dir, *, restart: bool = False, progress: bool = T
     shard = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
     compiled = None
     compile_s = 0.0
+    walls: list[float] = []
     bar = _Progress(n, done_rollouts, enabled=progress)
+
+    def stalled(e: Stalled, what: str) -> ChunkStalled:
+        finished = n_chunks - len(todo) + len(walls)
+        return ChunkStalled(f"{e}; {finished} of {n_chunks} chunks are finished in {out}: run the same command again "
+                            f"to compute the rest ({what})")
+
     try:
         for i, k in enumerate(todo):
             if max_chunks is not None and i >= max_chunks:
@@ -240,24 +242,34 @@ def run_sweep(cfg: Config, out_dir, *, restart: bool = False, progress: bool = T
             rows = np.arange(k * size, (k + 1) * size)
             valid = rows < n
             rows = np.where(valid, rows, n - 1)  # pad the last chunk (one compiled shape)
-            p = _params_for_rows(cfg, base, keys, values, case_idx, rows)
+            p = params_for_rows(cfg, base, keys, values, case_idx, rows)
             p = jax.device_put(p, shard)
             if compiled is None:
                 t0 = time.perf_counter()
-                compiled = fn.lower(p).compile()
+                try:
+                    compiled = call_with_limit(lambda: fn.lower(p).compile(), limit_s=compile_limit_s,
+                                               what=f"compiling the rollout of {out}")
+                except Stalled as e:
+                    raise stalled(e, "compile") from None
                 compile_s = time.perf_counter() - t0
                 bar.t0 = time.perf_counter()
+            expected = float(np.median(walls)) if walls else compile_s
+            limit = stall_limit_s(expected, stall_factor, stall_min_s)
             t0 = time.perf_counter()
-            summary, _ = compiled(p)
-            summary = jax.device_get(summary)
+            try:
+                summary = call_with_limit(lambda: jax.device_get(compiled(p)[0]), limit_s=limit,
+                                          what=f"chunk {k} ({size} rollouts, expected {expected:.1f} s)")
+            except Stalled as e:
+                raise stalled(e, f"stall limit: {stall_factor:g} x the expected time, at least {stall_min_s:g} s") from None
             wall = time.perf_counter() - t0
+            walls.append(wall)
             arrays = {f: np.asarray(getattr(summary, f))[valid] for f in summary._fields}
             arrays["row"] = rows[valid]
             arrays["_wall_s"] = np.asarray(wall)
             arrays["_compile_s"] = np.asarray(compile_s if i == 0 else 0.0)
             arrays["_peak_bytes"] = np.asarray(_peak_device_bytes(devices))
             if jax.process_index() == 0:
-                _atomic_npz(chunks_dir / f"chunk_{k:05d}.npz", arrays)
+                write_npz_atomic(chunks_dir / f"chunk_{k:05d}.npz", arrays)
             bar.update(int(valid.sum()))
     finally:
         bar.close()
@@ -321,7 +333,8 @@ def load_results(out_dir) -> Results:
 
 
 def run_study(cfg: Config, out_dir, *, file: str = "<config>", restart: bool = False, progress: bool = True,
-              max_chunks: int | None = None, devices=None, log=print) -> Path:
+              max_chunks: int | None = None, devices=None, log=print, stall_factor: float | None = STALL_FACTOR,
+              stall_min_s: float = STALL_MIN_S) -> Path:
     """``run_sweep`` for a config with or without ``[sweep.variants]``; returns the directory.
 
     Without variants the run is ``out_dir`` itself.  With variants each is a
@@ -331,7 +344,8 @@ def run_study(cfg: Config, out_dir, *, file: str = "<config>", restart: bool = F
     out = Path(out_dir)
     variants = variant_configs(cfg, file)
     if variants[0][0] is None:
-        return run_sweep(cfg, out, restart=restart, progress=progress, max_chunks=max_chunks, devices=devices, log=log)
+        return run_sweep(cfg, out, restart=restart, progress=progress, max_chunks=max_chunks, devices=devices, log=log,
+                         stall_factor=stall_factor, stall_min_s=stall_min_s)
     if (out / MANIFEST).exists() and not restart:
         raise RunDirConflict(f"{out} holds a single run, this config has variants; use another --out or --restart")
     study = out / STUDY
@@ -343,10 +357,11 @@ def run_study(cfg: Config, out_dir, *, file: str = "<config>", restart: bool = F
             raise RunDirConflict(f"{out} holds a study of a different config (hash {old.get('config_hash', '?')[:12]}, "
                                  f"this one {doc['config_hash'][:12]}); use another --out or --restart to start over")
     out.mkdir(parents=True, exist_ok=True)
-    _atomic_json(study, doc)
+    write_json_atomic(study, doc)
     for i, (name, vcfg) in enumerate(variants):
         log(f"variant {i + 1}/{len(variants)}: {name}")
-        run_sweep(vcfg, out / name, restart=restart, progress=progress, max_chunks=max_chunks, devices=devices, log=log)
+        run_sweep(vcfg, out / name, restart=restart, progress=progress, max_chunks=max_chunks, devices=devices, log=log,
+                  stall_factor=stall_factor, stall_min_s=stall_min_s)
     return out
 
 

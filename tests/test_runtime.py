@@ -1,0 +1,145 @@
+"""Runs that a hang cannot eat: call limits, stalled chunks that resume, Ctrl-C that stops cleanly."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+import pytest
+
+from pushvs_jax import load_results
+from pushvs_jax.runtime import Stalled, call_with_limit, jaxlib_lapack_deadlock, protected_write
+from pushvs_jax.study import sweep as sweep_module
+from pushvs_jax.study.config import loads_config
+from pushvs_jax.study.sweep import ChunkStalled, run_sweep, stall_limit_s
+
+ROOT = Path(__file__).resolve().parents[1]
+
+SWEEP = """
+[run]
+horizon_s = 1.0
+[sweep]
+seed = 3
+samples = 8
+chunk = 2
+[[cases]]
+start = [4.0, -6.0, -50.0]
+"""
+
+
+def test_call_with_limit_returns_raises_and_stalls():
+    assert call_with_limit(lambda: 41 + 1, limit_s=5.0, what="a sum") == 42
+    with pytest.raises(ZeroDivisionError):
+        call_with_limit(lambda: 1 / 0, limit_s=5.0, what="a division")
+    release = threading.Event()
+    t0 = time.monotonic()
+    with pytest.raises(Stalled, match="a wait made no progress"):
+        call_with_limit(lambda: release.wait(30), limit_s=0.5, what="a wait")
+    release.set()
+    assert time.monotonic() - t0 < 5.0
+
+
+def test_stall_limit():
+    assert stall_limit_s(1.0, 20.0, 120.0) == 120.0
+    assert stall_limit_s(30.0, 20.0, 120.0) == 600.0
+    assert stall_limit_s(30.0, None) is None and stall_limit_s(30.0, 0.0) is None
+
+
+@pytest.mark.skipif(threading.current_thread() is not threading.main_thread(), reason="signals reach the main thread only")
+def test_a_write_is_not_cut_short_by_ctrl_c():
+    finished = []
+    with pytest.raises(KeyboardInterrupt):
+        with protected_write():
+            os.kill(os.getpid(), signal.SIGINT)
+            for _ in range(100):  # the handler runs between bytecodes: give it many
+                time.sleep(0.001)
+            finished.append(True)
+    assert finished == [True]
+
+
+def test_the_jaxlib_in_use_is_not_one_that_deadlocks():
+    """The requirements exclude the jaxlib releases with the LAPACK deadlock (benchmarks/xla_cpu_hang.py)."""
+    assert jaxlib_lapack_deadlock() is None
+
+
+class _Summary(NamedTuple):
+    converged: np.ndarray
+    failure: np.ndarray
+
+
+class _FakeRollout:
+    """Stands in for the compiled rollout: instant, except chunk ``hang_at`` (a call that never returns)."""
+
+    def __init__(self, hang_at, release):
+        self.hang_at, self.release, self.calls = hang_at, release, 0
+
+    def lower(self, p):
+        return self
+
+    def compile(self):
+        return self
+
+    def __call__(self, p):
+        self.calls += 1
+        if self.calls - 1 == self.hang_at:
+            self.release.wait(60)
+        n = p.start.shape[0]
+        return _Summary(np.ones(n, bool), np.zeros(n, np.int32)), None
+
+
+def test_a_stalled_chunk_stops_the_run_and_the_rerun_finishes_it(tmp_path, monkeypatch):
+    cfg = loads_config(SWEEP)
+    release = threading.Event()
+    fake = _FakeRollout(hang_at=2, release=release)
+    monkeypatch.setattr(sweep_module, "batched_rollout", lambda settings: fake)
+    out = tmp_path / "run"
+    try:
+        with pytest.raises(ChunkStalled) as e:
+            run_sweep(cfg, out, progress=False, log=lambda m: None, stall_factor=20.0, stall_min_s=0.5)
+    finally:
+        release.set()
+    msg = str(e.value)
+    assert "chunk 2" in msg and "2 of 4 chunks are finished" in msg and "run the same command again" in msg
+    assert sorted(p.name for p in (out / "chunks").iterdir()) == ["chunk_00000.npz", "chunk_00001.npz"]
+    fake2 = _FakeRollout(hang_at=None, release=release)
+    monkeypatch.setattr(sweep_module, "batched_rollout", lambda settings: fake2)
+    run_sweep(cfg, out, progress=False, log=lambda m: None)
+    assert fake2.calls == 2  # only the two missing chunks
+    res = load_results(out)
+    assert res["row"].tolist() == list(range(8)) and res["converged"].all()
+
+
+def test_ctrl_c_during_the_compile_stops_at_once(tmp_path):
+    """The first Ctrl-C stops `pushvs run` within seconds, even in the middle of a compile, and cleanly."""
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(SWEEP)
+    out = tmp_path / "run"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen([sys.executable, "-m", "pushvs_jax.cli", "run", str(cfg), "--out", str(out), "--no-plots"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path, env=env)
+    line = proc.stdout.readline()  # printed just before the compile starts
+    assert "pushvs run:" in line, line
+    time.sleep(0.5)
+    proc.send_signal(signal.SIGINT)
+    t0 = time.monotonic()
+    try:
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert time.monotonic() - t0 < 30.0
+    assert proc.returncode == 130, err
+    assert "interrupted: the finished chunks are kept" in err
+    assert not list((out / "chunks").glob("*.npz"))  # nothing finished, nothing half-written
+
+
+def test_importing_the_package_leaves_xla_flags_alone():
+    code = "import os; os.environ.pop('XLA_FLAGS', None); import pushvs_jax; print(repr(os.environ.get('XLA_FLAGS')))"
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert r.returncode == 0 and r.stdout.strip() == "None", r.stderr
