@@ -81,7 +81,7 @@ def call_with_limit(fn: Callable[[], T], *, limit_s: float | None, what: str) ->
     while not done.wait(_WAIT_SLICE_S):
         waited = time.monotonic() - t0
         if limit_s is not None and waited > limit_s:
-            raise Stalled(f"{what} made no progress for {waited:.0f} s (limit {limit_s:.0f} s) and was abandoned")
+            raise Stalled(f"{what} made no progress for {waited:.3g} s (limit {limit_s:.3g} s) and was abandoned")
     if "error" in box:
         raise box["error"]
     return box["value"]

@@ -8,7 +8,11 @@ vmapped rollout with its batch axis sharded over every local device (a 1-D
 ``out_dir/chunks/chunk_NNNNN.npz`` atomically (a temporary file renamed into
 place).  Started again with the same config, it skips the chunks already
 there, so an interrupted run loses nothing and repeats nothing; a different
-config in an existing directory is refused unless ``restart=True``.
+config in an existing directory is refused unless ``restart=True``.  A chunk
+that does not return within a multiple of its expected time is abandoned and
+``ChunkStalled`` raised (the run resumes from the finished chunks), and
+Ctrl-C stops the run at once except while a chunk is being written
+(``pushvs_jax.runtime``).
 
 ``load_results(out_dir)`` returns the per-rollout arrays (a ``Results`` dict,
 every entry with the rollouts along axis 0) with the provenance
