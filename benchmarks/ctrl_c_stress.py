@@ -16,7 +16,6 @@ config: resumed work must equal the work done in one go.
 from __future__ import annotations
 
 import argparse
-import os
 import random
 import shutil
 import signal
@@ -30,8 +29,15 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 
 
+# `python -m pushvs_jax.cli`, with SIGINT handled as in a terminal: a shell starts background jobs with SIGINT
+# ignored, and a process that inherits "ignored" keeps it (as Python does), which would make every try a no-op.
+SIGINT_AS_IN_A_TERMINAL = ("import runpy, signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+                           "sys.argv[0] = 'pushvs'; runpy.run_module('pushvs_jax.cli', run_name='__main__')")
+
+
 def _pushvs(config: str, out: Path, extra=()) -> list[str]:
-    return [sys.executable, "-m", "pushvs_jax.cli", "run", config, "--out", str(out), "--no-plots", "--no-progress", *extra]
+    return [sys.executable, "-c", SIGINT_AS_IN_A_TERMINAL, "run", config, "--out", str(out), "--no-plots", "--no-progress",
+            *extra]
 
 
 def _check_chunks(run: Path) -> int:
@@ -60,19 +66,22 @@ def main(argv=None) -> int:
     work.mkdir(parents=True)
     extra = [a for s in args.set for a in ("--set", s)]
     failures = 0
-    counts = {"interrupted": 0, "finished": 0}
+    counts = {"interrupted": 0, "finished": 0, "finished early": 0}
     for i in range(args.tries):
         run = work / "run"
         proc = subprocess.Popen(_pushvs(args.config, run, extra), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         wait = rng.uniform(0.0, args.max_wait_s)
         time.sleep(wait)
         double = rng.random() < 1 / 3
+        sent = 0
         if proc.poll() is None:
             proc.send_signal(signal.SIGINT)
+            sent = 1
             if double:
                 time.sleep(rng.uniform(0.0, 0.5))
                 if proc.poll() is None:
                     proc.send_signal(signal.SIGINT)
+                    sent = 2
         t0 = time.monotonic()
         try:
             _, err = proc.communicate(timeout=args.grace_s)
@@ -88,9 +97,10 @@ def main(argv=None) -> int:
             chunks, broken = -1, f"{type(e).__name__}: {e}"
         rc = proc.returncode
         ok = ended_s is not None and rc in (0, 130) and broken is None
-        counts["finished" if rc == 0 else "interrupted"] += rc in (0, 130)
+        counts["finished early" if sent == 0 else "finished" if rc == 0 else "interrupted"] += rc in (0, 130)
         failures += not ok
-        print(f"try {i + 1}: SIGINT{' x2' if double else ''} after {wait:.1f} s -> status {rc}"
+        what = {0: "finished before the SIGINT", 1: "SIGINT", 2: "SIGINT x2"}[sent]
+        print(f"try {i + 1}: {what} after {wait:.1f} s -> status {rc}"
               f"{'' if ended_s is None else f' in {ended_s:.1f} s'}, {chunks} whole chunks"
               f"{'' if ok else '  FAILED ' + (broken or err.strip().splitlines()[-1] if err.strip() else str(broken))}",
               flush=True)
@@ -107,8 +117,9 @@ def main(argv=None) -> int:
 
     a, b = load_results(work / "run"), load_results(work / "reference")
     same = sorted(a) == sorted(b) and all(np.array_equal(a[k], b[k], equal_nan=True) for k in a)
-    print(f"{args.tries} tries: {failures} failed ({counts['interrupted']} stopped by Ctrl-C, {counts['finished']} had "
-          f"finished); the resumed run {'equals' if same else 'DIFFERS FROM'} the uninterrupted one")
+    print(f"{args.tries} tries: {failures} failed ({counts['interrupted']} stopped by Ctrl-C, {counts['finished']} finished "
+          f"although signalled (the signal came after the last write), {counts['finished early']} finished before the "
+          f"signal); the resumed run {'equals' if same else 'DIFFERS FROM'} the uninterrupted one")
     return 0 if failures == 0 and same else 1
 
 

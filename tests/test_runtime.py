@@ -21,6 +21,10 @@ from pushvs_jax.study.config import loads_config
 from pushvs_jax.study.sweep import ChunkStalled, run_sweep, stall_limit_s
 
 ROOT = Path(__file__).resolve().parents[1]
+# `python -m pushvs_jax.cli` with SIGINT handled as in a terminal: a test runner started as a background job
+# passes SIGINT on as "ignored", and a Python process that inherits "ignored" keeps it.
+SIGINT_AS_IN_A_TERMINAL = ("import runpy, signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+                           "sys.argv[0] = 'pushvs'; runpy.run_module('pushvs_jax.cli', run_name='__main__')")
 
 SWEEP = """
 [run]
@@ -122,7 +126,7 @@ def test_ctrl_c_during_the_compile_stops_at_once(tmp_path):
     cfg.write_text(SWEEP)
     out = tmp_path / "run"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    proc = subprocess.Popen([sys.executable, "-m", "pushvs_jax.cli", "run", str(cfg), "--out", str(out), "--no-plots"],
+    proc = subprocess.Popen([sys.executable, "-c", SIGINT_AS_IN_A_TERMINAL, "run", str(cfg), "--out", str(out), "--no-plots"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path, env=env)
     line = proc.stdout.readline()  # printed just before the compile starts
     assert "pushvs run:" in line, line
