@@ -35,11 +35,17 @@ def test_bad_config_file_names_file_and_key(tmp_path):
     assert r.returncode == 2 and str(cfg) in r.stderr and "gains.k_rho" in r.stderr
 
 
-def test_reproduce_paper_writes_its_files(tmp_path):
+@pytest.mark.xdist_group("paper_60s")
+def test_reproduce_paper_writes_its_files(tmp_path, capsys):
+    """Run in this process (the command's main), on the worker of tests/test_loop.py's 60 s paper pushes (the
+    same settings): the rollout compiled there is reused.  test_mjx_backend_writes_the_same_files runs the
+    command in a process of its own (exit status, no x64), the ideal plant included (its reference run)."""
+    from pushvs_jax.cli import main
+
     out = tmp_path / "paper"
-    r = pushvs("reproduce-paper", "--out", str(out), "--set", "run.horizon_s=60")
-    assert r.returncode == 0, r.stderr
-    assert "case0" in r.stdout and "converged" in r.stdout
+    assert main(["reproduce-paper", "--out", str(out), "--set", "run.horizon_s=60"]) == 0
+    stdout = capsys.readouterr().out
+    assert "case0" in stdout and "converged" in stdout
     for name in ["fig6_paths", "fig7_speeds", "fig8_states", "camera_view"]:
         for ext in ("png", "pdf"):
             assert (out / f"{name}.{ext}").stat().st_size > 5000

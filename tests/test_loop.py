@@ -18,6 +18,10 @@ from pushvs_jax.study.experiment import camera_from_config, params_from_config, 
 
 L = math.sqrt(0.8)
 
+# The tests of the paper's pushes (60 s, fused) run on one worker (pytest --dist loadgroup), together with
+# tests/test_cli.py::test_reproduce_paper_writes_its_files (the same settings): their rollout is compiled once.
+PAPER_GROUP = pytest.mark.xdist_group("paper_60s")
+
 
 @pytest.fixture(scope="module")
 def paper():
@@ -26,6 +30,7 @@ def paper():
     return cfg, summary, traj
 
 
+@PAPER_GROUP
 def test_paper_pushes_converge_noise_free(paper):
     cfg, s, traj = paper
     assert np.all(s["converged"]), [Failure(int(f)).name for f in s["failure"]]
@@ -40,6 +45,7 @@ def test_paper_pushes_converge_noise_free(paper):
     np.testing.assert_allclose(np.rad2deg(s["delta"]), [28.9, 10.4, -28.7], atol=0.5)
 
 
+@PAPER_GROUP
 def test_estimated_state_matches_ground_truth(paper):
     """float32, noise-free: where rho > 2 % of rho_0, alpha_bar and phi_bar within 2e-3 rad, rho_bar / rho constant to 1e-3."""
     cfg, s, traj = paper
@@ -56,6 +62,7 @@ def test_estimated_state_matches_ground_truth(paper):
         assert abs(np.mean(ratio) * L - 1) < 1e-2  # rho_bar = rho / L, L = sqrt(area) of the top face
 
 
+@PAPER_GROUP
 def test_lyapunov_non_increasing_along_rollouts(paper):
     """V of the implemented loop ("contacts" plant: k only rescales time) never increases on the rollouts."""
     cfg, s, traj = paper
@@ -69,6 +76,7 @@ def test_lyapunov_non_increasing_along_rollouts(paper):
         assert V[-1] < 1e-2 * V[0]
 
 
+@PAPER_GROUP
 def test_moving_the_camera_leaves_the_trajectory_unchanged(paper):
     cfg, s, traj = paper
     cfg2 = load_config(overrides=["run.horizon_s=60", "rectifier.mode=fused", "camera.eye=[-7.0,-16.0,8.0]",
@@ -187,5 +195,7 @@ def test_face_normal_push_with_a_curvature_bound_converges_on_case0():
 def test_unknown_turning_options_raise(field, bad):
     cfg = load_config(overrides=["cases=[[4,-6,-50]]", "run.horizon_s=1"])
     settings = dataclasses.replace(settings_from_config(cfg), **{field: bad})
+    # The options are checked while the rollout is traced: trace it abstractly (jax.eval_shape), as jit
+    # would, instead of running its set-up op by op (each op compiled on its own, ~20 s on a CPU).
     with pytest.raises(ValueError, match=field):
-        loop.rollout(jax.tree.map(lambda x: x[0], params_from_config(cfg)), settings)
+        jax.eval_shape(lambda p: loop.rollout(p, settings), jax.tree.map(lambda x: x[0], params_from_config(cfg)))

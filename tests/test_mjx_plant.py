@@ -20,6 +20,10 @@ from pushvs_jax.sim import mjx_plant as P
 from pushvs_jax.sim.ideal import IdealState, faces_of, ideal_step, to_motion
 from pushvs_jax.sim.ideal import robot_poses as ideal_robot_poses
 
+# One worker runs the module (pytest --dist loadgroup): the batch of rollouts (module fixture) and INIT
+# are compiled once instead of once per worker.
+pytestmark = pytest.mark.xdist_group("mjx_plant")
+
 DT_CTRL = 0.02  # s per control step
 NSUB = 4  # physics steps of 5 ms per control step
 T = 75  # control steps: 1.5 s

@@ -54,6 +54,11 @@ start = [1.0, -5.0, 0.0]
 """
 
 
+# The tests of the tiny problem run on one worker (pytest --dist loadgroup): its objective and gradient
+# are compiled once instead of once per worker.
+TINY_GROUP = pytest.mark.xdist_group("optimize_tiny")
+
+
 @pytest.fixture(scope="module")
 def tiny():
     cfg = loads_config(TINY)
@@ -86,6 +91,7 @@ def test_reparametrisation_keeps_19_and_20_and_inverts():
     assert ei.value.key == "gains.k_alpha"
 
 
+@TINY_GROUP
 def test_reverse_mode_gradient_matches_central_differences_ideal(tiny):
     cfg, pb, u0, vg = tiny
     J, g, aux = vg(u0, pb.train)
@@ -97,6 +103,7 @@ def test_reverse_mode_gradient_matches_central_differences_ideal(tiny):
     assert np.max(np.abs(fd)) > 1e-3  # the check is not vacuous
 
 
+@TINY_GROUP
 def test_gradients_through_the_held_rectifier_are_finite(tiny):
     cfg, pb, u0, vg = tiny
     # Noisy pixels, several gain points (one converging fast enough to reach H ~ I within the horizon).
@@ -109,6 +116,7 @@ def test_gradients_through_the_held_rectifier_are_finite(tiny):
     assert ei.value.key == "rectifier.mode"
 
 
+@TINY_GROUP
 def test_optimiser_lowers_the_objective_from_a_poor_start(tiny):
     import optax
 
@@ -125,6 +133,7 @@ def test_optimiser_lowers_the_objective_from_a_poor_start(tiny):
     assert Js[-1] < 0.9 * Js[0], Js
 
 
+@TINY_GROUP
 def test_heldout_poses_are_not_training_poses(tiny):
     cfg, pb, _, _ = tiny
     a, b = np.asarray(pb.train.start), np.asarray(pb.heldout.start)
@@ -138,6 +147,7 @@ def test_heldout_poses_are_not_training_poses(tiny):
     assert ei.value.key == "optimize.heldout_seed"
 
 
+@TINY_GROUP
 def test_run_optimize_resumes_and_refuses_another_config(tiny, tmp_path):
     cfg, pb, u0, vg = tiny
     out = tmp_path / "opt"
@@ -190,8 +200,10 @@ def test_forward_mode_gradient_matches_central_differences_mjx():
     Smooth case: a converged constraint solve.  With the scene's 4 Newton iterations the solve is unconverged and
     its result depends on discrete choices (warm start or not, the line search's bracket updates and its
     eps-based acceptance, the loop's exit), each of which moves J by the residual when a perturbation flips it
-    (jumps of ~1e-5, docs/optimize.md).  Here: 100 iterations, 50 line-search iterations, tolerances 0, warm
-    start off, so every branch ends at the constrained minimiser to rounding.  Also gains small enough that the
+    (jumps of ~1e-5, docs/optimize.md).  Here: 20 iterations, 20 line-search iterations, tolerances 0, warm
+    start off, so every branch ends at the constrained minimiser to rounding (the solve is at its fixed point well
+    within them: J, the gradient and the four differenced values are the same to the last bit as with 100 and 50
+    iterations, which took seven times the run time).  Also gains small enough that the
     robots' commanded speeds stay under their acceleration ramp (a clipped speed has no gain derivative), the
     gain-only condition penalty off (it is exact either way) so the check is on the rollout, and delta = 0:
     the direction choice (22) is a grid search refined by a parabola, only piecewise smooth in (k_rho, k_phi).
@@ -206,8 +218,8 @@ def test_forward_mode_gradient_matches_central_differences_mjx():
              int(mj.opt.disableflags))
     mj.opt.tolerance = 0.0
     mj.opt.ls_tolerance = 0.0
-    mj.opt.iterations = 100
-    mj.opt.ls_iterations = 50
+    mj.opt.iterations = 20
+    mj.opt.ls_iterations = 20
     mj.opt.disableflags = saved[4] | int(mujoco.mjtDisableBit.mjDSBL_WARMSTART)
     try:
         cfg = loads_config(MJX_TINY)

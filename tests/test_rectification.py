@@ -266,14 +266,15 @@ def test_half_turn_flagged():
 def test_gradients_finite_at_degenerate_frames():
     cam = S.camera((3.0, -16.0, 9.0))
     tgt, _, _ = visible_pair(cam, (0.0, 0.0, 0.0))
+
+    def f(c):
+        fr, s, _, _ = analyse(jnp.asarray(tgt), c, 0.1)
+        return jnp.sum(fr.T) + s.rho_bar + s.alpha_bar + s.phi_bar + fr.sin_theta
+
+    grad = jax.jit(jax.grad(f))  # one compiled gradient for the three frames (same target, same shapes)
     for pose in [(0.0, 0.0, 0.0), (2.0, -6.0, 0.0), (1.0, -5.0, np.pi)]:
         _, cur, _ = visible_pair(cam, pose)
-
-        def f(c):
-            fr, s, _, _ = analyse(jnp.asarray(tgt), c, 0.1)
-            return jnp.sum(fr.T) + s.rho_bar + s.alpha_bar + s.phi_bar + fr.sin_theta
-
-        g = jax.jit(jax.grad(f))(jnp.asarray(cur))
+        g = grad(jnp.asarray(cur))
         assert np.all(np.isfinite(np.asarray(g))), pose
 
 

@@ -17,9 +17,11 @@ from pushvs_jax.cli import main
 from pushvs_jax.study.config import ConfigError, loads_config
 from pushvs_jax.study.sweep import RunDirConflict, design, run_sweep
 
+# float64, which the sharded test needs (see there): every run of the module is then one rollout program.
 SWEEP = """
 [run]
 horizon_s = 4.0
+dtype = "float64"
 [sweep]
 seed = 3
 samples = 2
@@ -34,6 +36,9 @@ start = [4.0, -6.0, -50.0]
 start = [-3.0, -8.0, 40.0]
 """
 N = 2 * 2 * 2  # cases x k_alpha x samples
+
+# The tests that run SWEEP's rollout program share a worker (pytest --dist loadgroup): it is compiled once.
+SWEEP_GROUP = pytest.mark.xdist_group("sweep")
 
 
 def test_design_order_and_draws():
@@ -69,6 +74,7 @@ def full_run(tmp_path_factory):
     return out
 
 
+@SWEEP_GROUP
 def test_results_reload(full_run):
     res = load_results(full_run)
     assert len(res["converged"]) == N and res["row"].tolist() == list(range(N))
@@ -78,6 +84,7 @@ def test_results_reload(full_run):
     assert not any(k.startswith("_") for k in res)
 
 
+@SWEEP_GROUP
 def test_resume_gives_the_uninterrupted_result(full_run, tmp_path):
     cfg = loads_config(SWEEP)
     run_sweep(cfg, tmp_path, progress=False, max_chunks=1, log=lambda *a: None)  # "killed" after one chunk
@@ -94,6 +101,7 @@ def test_resume_gives_the_uninterrupted_result(full_run, tmp_path):
     np.testing.assert_array_equal(np.load(tmp_path / "chunks" / "chunk_00000.npz")["t_failure"], first)  # not redone
 
 
+@SWEEP_GROUP
 def test_changed_config_is_refused(full_run, tmp_path):
     run_sweep(loads_config(SWEEP), tmp_path, progress=False, max_chunks=1, log=lambda *a: None)
     with pytest.raises(RunDirConflict, match="different config"):
@@ -114,11 +122,12 @@ def test_cli_bad_axis_exit_2(tmp_path, capsys):
     assert not (tmp_path / "o").exists()
 
 
+@SWEEP_GROUP
 def test_sharded_on_4_cpu_devices_matches_one_device(tmp_path):
     """float64, so that the comparison is tight: in float32 a 2-row shard and an 8-row batch
     vectorise differently and the noisy closed loop amplifies the rounding (0.8 % seen in one
     final orientation); in float64 the same rows agree to 1e-9."""
-    text = SWEEP.replace("horizon_s = 4.0", 'horizon_s = 4.0\ndtype = "float64"')
+    text = SWEEP
     one = tmp_path / "one"
     run_sweep(loads_config(text), one, progress=False, log=lambda *a: None)
     script = textwrap.dedent(f"""
@@ -144,12 +153,16 @@ def test_sharded_on_4_cpu_devices_matches_one_device(tmp_path):
             np.testing.assert_array_equal(res4[k], res1[k], err_msg=k)
 
 
+@SWEEP_GROUP
 def test_marker_noise_is_separate_from_feature_noise(tmp_path):
     """camera.marker_noise_px noises the robots' markers alone: with it at 0 the markers are exact
-    and the run equals one with feature noise only; sweeping it changes the outcome."""
+    and the run equals one with feature noise only; sweeping it changes the outcome.
+
+    4 s, float64, chunks of 4: the run without marker noise is then SWEEP's rollout program (same settings
+    and shapes), compiled once on the worker of the module's runs."""
     text = """
 [run]
-horizon_s = 6.0
+horizon_s = 4.0
 dtype = "float64"
 [camera]
 noise_px = 0.0

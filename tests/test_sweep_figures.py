@@ -145,13 +145,15 @@ def test_plot_redraws_from_saved_results_only(gains_study, tmp_path, monkeypatch
     assert (tmp_path / "auto" / "success.png").exists()
 
 
-def test_study_with_variants_runs_each_into_its_directory(tmp_path):
+def test_study_with_variants_runs_each_into_its_directory(gains_study, tmp_path):
+    # A 30 s horizon and chunks of 256, as in the gains study (module fixture): the variant with (22) is then
+    # that study's rollout program (same settings and shapes) and is not compiled again.
     text = """
 [run]
-horizon_s = 3.0
+horizon_s = 30.0
 [sweep]
 figures = "pose_region"
-chunk = 8
+chunk = 256
 [sweep.axes]
 "start.x" = { linspace = [-2.0, 2.0, 3] }
 "start.y" = { linspace = [-8.0, -6.0, 2] }
@@ -176,5 +178,5 @@ start = [0.0, -6.0, 0.0]
     assert (out / "figures" / "pose_region.png").exists() and (out / "figures" / "pose_region.pdf").exists()
     # a second run with the same config does nothing new; a changed one is refused
     assert main(["run", str(f), "--out", str(out), "--no-progress", "--no-plots"]) == 0
-    f.write_text(text.replace("horizon_s = 3.0", "horizon_s = 4.0"))
+    f.write_text(text.replace("horizon_s = 30.0", "horizon_s = 31.0"))
     assert main(["run", str(f), "--out", str(out), "--no-progress"]) == 2
