@@ -65,6 +65,7 @@ def test_reproduce_paper_writes_its_files(tmp_path, capsys):
         assert z[k].shape == s, k
 
 
+@pytest.mark.timeout(1200)  # among the heaviest tests (see tests/README.md)
 def test_mjx_backend_writes_the_same_files(tmp_path):
     out = tmp_path / "mjx"
     r = pushvs("reproduce-paper", "--backend", "mjx", "--out", str(out), "--set", "run.horizon_s=2")

@@ -22,7 +22,7 @@ from pushvs_jax.sim.ideal import robot_poses as ideal_robot_poses
 
 # One worker runs the module (pytest --dist loadgroup): the batch of rollouts (module fixture) and INIT
 # are compiled once instead of once per worker.
-pytestmark = pytest.mark.xdist_group("mjx_plant")
+pytestmark = [pytest.mark.xdist_group("mjx_plant"), pytest.mark.timeout(1200)]  # heavy module fixtures (tests/README.md)
 
 DT_CTRL = 0.02  # s per control step
 NSUB = 4  # physics steps of 5 ms per control step

@@ -92,6 +92,7 @@ def test_reparametrisation_keeps_19_and_20_and_inverts():
 
 
 @TINY_GROUP
+@pytest.mark.timeout(1200)  # among the heaviest tests (see tests/README.md)
 def test_reverse_mode_gradient_matches_central_differences_ideal(tiny):
     cfg, pb, u0, vg = tiny
     J, g, aux = vg(u0, pb.train)
@@ -194,6 +195,7 @@ MJX_TINY = (TINY.replace("horizon_s = 6.0", "horizon_s = 1.0").replace('[run]', 
             .replace("batch = 2", "batch = 1").replace("[optimize]", "[control]\nchoose_direction = false\n[optimize]\nw_conditions = 0.0"))
 
 
+@pytest.mark.timeout(1200)  # among the heaviest tests (see tests/README.md)
 def test_forward_mode_gradient_matches_central_differences_mjx():
     """jacfwd through MJX (opt.iterations = 4 > 1, where reverse mode has no rule) against central differences.
 

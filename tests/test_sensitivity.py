@@ -61,6 +61,7 @@ def test_placement_reproduces_the_config_camera(tiny):
         np.testing.assert_allclose(np.asarray(getattr(a, name)), np.asarray(getattr(b, name)), rtol=1e-12, atol=1e-9)
 
 
+@pytest.mark.timeout(1200)  # among the heaviest tests (see tests/README.md)
 def test_reverse_mode_camera_jacobian_matches_central_differences(tiny):
     cfg, pb, th0 = tiny
     m, J, _ = S.jacobian_fn(pb, "reverse")(jnp.asarray(th0), pb.train)

@@ -15,7 +15,8 @@ from pushvs_jax.study.sweep import design
 
 # One worker runs the module (pytest --dist loadgroup): its module fixtures and compiled
 # functions are built once instead of once per worker.
-pytestmark = pytest.mark.xdist_group("sweep_figures")
+# one worker (shared sweeps); the module fixtures run whole sweeps: the heavy time limit (tests/README.md)
+pytestmark = [pytest.mark.xdist_group("sweep_figures"), pytest.mark.timeout(1200)]
 
 ROOT = Path(__file__).resolve().parents[1]
 SWEEPS = sorted((ROOT / "sweeps").glob("*.toml"))
