@@ -88,7 +88,20 @@ RHO_FRAC = 0.01  # converged when rho < RHO_FRAC * rho_0 ...
 PHI_DEG = 0.5  # ... and |phi| < PHI_DEG (deg)
 PHI_TOL = PHI_DEG * math.pi / 180  # rad
 DEGENERATE_GRACE_S = 2.0  # s
-CONTACT_LOSS_S = 0.5  # s
+CONTACT_LOSS_S = 0.5  # s: "strict" contacts: how long a robot may be asked to pull
+# The controller's own stop rule, on its image state (ground truth never stops the robots) ...
+STOP = "image"  # "image" | "ground_truth" (the earlier evaluation: the true pose stops the robots)
+STOP_RHO = 0.03  # units of L: the robots stop when rho_bar < STOP_RHO ...
+STOP_PHI_DEG = 0.5  # deg ... and |phi_bar| < STOP_PHI_DEG ...
+STOP_HOLD_S = 1.0  # s ... for this long
+# ... and the user's grade of where the object ended (ground truth judges, after the stop or at the horizon)
+POS_TOL_M = 0.05  # m
+ORI_TOL_DEG = 2.0  # deg
+ENDGAME_M = 0.5  # m: a failure within this distance of the target is an "endgame" failure
+# Contacts: "regain" = a robot asked to pull backs off and pushes again; "strict" = the paper's reading
+CONTACT_SEMANTICS = "regain"
+MAX_GAP_M = 0.1  # m: "regain": a robot separated farther than this from its face has lost contact ...
+MAX_GAP_S = 5.0  # s ... or separated for longer than this
 
 # [[cases]]: start poses (x m, y m, theta deg), each pushed to (0, 0, 0)
 CASES = (("case0", (4.0, -6.0, -50.0)), ("case1", (2.0, -11.0, 0.0)), ("case2", (-3.0, -8.0, 40.0)))

@@ -67,6 +67,22 @@ class IdealPivot(enum.StrEnum):
     CONTACT_LINE = "contact_line"
 
 
+class StopRule(enum.StrEnum):
+    """What stops the robots: the controller's image state ("image") or the true pose ("ground_truth", the
+    evaluation of earlier versions, which no real robot could run)."""
+
+    IMAGE = "image"
+    GROUND_TRUTH = "ground_truth"
+
+
+class ContactSemantics(enum.StrEnum):
+    """A robot asked to pull: "regain" = it backs off and pushes again when its command turns positive (a contact
+    is lost only when it cannot be regained); "strict" = the paper's reading (pulling, or v < 0, ends the rollout)."""
+
+    REGAIN = "regain"
+    STRICT = "strict"
+
+
 class DType(enum.StrEnum):
     """The rollout's floating-point type."""
 
@@ -90,6 +106,8 @@ _ENUM_FIELDS = {
     "ideal_pivot": IdealPivot,
     "dtype": DType,
     "vision_kernels": KernelStyle,
+    "stop_rule": StopRule,
+    "contact_semantics": ContactSemantics,
 }
 
 
@@ -135,6 +153,16 @@ class LoopSettings:
     smooth: bool = False  # differentiable mode (study.optimize): no event stops the rollout; per-frame signals returned
     vision_kernels: KernelStyle = KernelStyle.AUTO  # how the vision's linear algebra is written (vision.kernels)
     mjx_speed_cap: float = paper.MJX_SPEED_CAP  # m/s: the MJX plant's robots never exceed this (quasi-static)
+    stop_rule: StopRule = StopRule.IMAGE  # paper.STOP
+    stop_rho: float = paper.STOP_RHO  # units of L: "image" stops when rho_bar < stop_rho ...
+    stop_phi: float = math.radians(paper.STOP_PHI_DEG)  # rad ... and |phi_bar| < stop_phi ...
+    stop_frames: int = 10  # ... in this many consecutive frames with the vision OK
+    pos_tol: float = paper.POS_TOL_M  # m: the user's tolerance on the final position error ...
+    ori_tol: float = math.radians(paper.ORI_TOL_DEG)  # rad ... and on the final orientation error
+    endgame: float = paper.ENDGAME_M  # m: failures within this distance of the target are "endgame" failures
+    contact_semantics: ContactSemantics = ContactSemantics.REGAIN  # paper.CONTACT_SEMANTICS
+    max_gap: float = paper.MAX_GAP_M  # m: "regain": a robot farther than this behind its face has lost contact ...
+    max_gap_frames: int = 50  # ... or one separated for more than this many camera frames
 
     def __post_init__(self):
         for name, cls in _ENUM_FIELDS.items():
@@ -148,9 +176,11 @@ class LoopSettings:
         for name in ("n_frames", "substeps"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)!r}")
-        for name in ("record_every", "calibration_views", "degenerate_grace", "pull_grace"):
+        for name in ("record_every", "calibration_views", "degenerate_grace", "pull_grace", "max_gap_frames"):
             if int(getattr(self, name)) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        if int(self.stop_frames) < 1:
+            raise ValueError(f"stop_frames must be >= 1, got {self.stop_frames!r}")
         for name in ("dt", "robot_radius", "marker_height", "marker_spacing", "mjx_speed_cap"):
             if not float(getattr(self, name)) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
@@ -161,11 +191,11 @@ class LoopSettings:
                 raise ValueError(f"{name} must be in (0, 1], got {getattr(self, name)!r}")
         if not 0 < self.rho_frac < 1:
             raise ValueError(f"rho_frac must be in (0, 1), got {self.rho_frac!r}")
-        for name in ("dt", "phi_tol"):
+        for name in ("dt", "phi_tol", "stop_rho", "stop_phi", "pos_tol", "ori_tol", "endgame", "max_gap"):
             if not math.isfinite(float(getattr(self, name))):
                 raise ValueError(f"{name} must be finite, got {getattr(self, name)!r}")
-        if not self.phi_tol > 0:
-            raise ValueError(f"phi_tol must be > 0, got {self.phi_tol!r}")
+            if name != "dt" and not float(getattr(self, name)) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
         if not 0 <= self.cone_safety_deg < 90:
             raise ValueError(f"cone_safety_deg must be in [0, 90), got {self.cone_safety_deg!r}")
         if not (math.isfinite(self.pivot_prior) and self.pivot_prior >= 0):
@@ -196,6 +226,8 @@ class LoopSettings:
             "mode": RectifierMode.parse(paper.RECTIFIER_MODE),
             "degenerate_grace": round(paper.DEGENERATE_GRACE_S / camera_dt),
             "pull_grace": round(paper.CONTACT_LOSS_S / camera_dt),
+            "stop_frames": max(1, round(paper.STOP_HOLD_S / camera_dt)),
+            "max_gap_frames": round(paper.MAX_GAP_S / camera_dt),
             "dtype": paper.DTYPE,
         }
         return cls(**{**base, **changes})

@@ -111,6 +111,16 @@ def settings_from_config(cfg: Config, record: bool = True) -> LoopSettings:
         dtype=run.dtype,
         vision_kernels=run.vision_kernels,
         mjx_speed_cap=cfg.robots.mjx_max_speed,
+        stop_rule=cfg.convergence.stop,
+        stop_rho=cfg.convergence.stop_rho,
+        stop_phi=math.radians(cfg.convergence.stop_phi_deg),
+        stop_frames=max(1, round(cfg.convergence.stop_hold_s / camera_dt)),
+        pos_tol=cfg.convergence.pos_tol_m,
+        ori_tol=math.radians(cfg.convergence.ori_tol_deg),
+        endgame=cfg.convergence.endgame_m,
+        contact_semantics=cfg.control.contact_semantics,
+        max_gap=cfg.convergence.max_gap_m,
+        max_gap_frames=round(cfg.convergence.max_gap_s / camera_dt),
     )
 
 

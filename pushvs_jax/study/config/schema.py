@@ -360,6 +360,11 @@ class ControlConfig:
         "",
         'the object point the law (17)-(18) steers: "centroid" = G (the paper); "contact_line" = on the line of the two pushing points; "estimated" = the point without sideways motion, estimated from the image (starts at the contact line)',
     )
+    contact_semantics: Literal["regain", "strict"] = _f(
+        P.CONTACT_SEMANTICS,
+        "",
+        'a robot asked to pull: "regain" = it backs off, re-approaches and pushes again when its command turns positive; contact_lost only when it slid off its face or stayed separated beyond convergence.max_gap_m / max_gap_s; v < 0 and (21) are counted, not terminal. "strict" = the paper\'s reading: a pull longer than convergence.contact_loss_s is contact_lost, v < 0 is forward_motion, both terminal',
+    )
     ideal_pivot: IdealPivot = _f(
         IdealPivot(P.IDEAL_PIVOT),
         "",
@@ -383,7 +388,26 @@ class ConvergenceConfig:
     )
     phi_deg: Pos = _f(P.PHI_DEG, "deg", "converged when |phi| < phi_deg")
     degenerate_grace_s: NonNeg = _f(P.DEGENERATE_GRACE_S, "s", "how long the vision may stay degenerate before the rollout fails")
-    contact_loss_s: NonNeg = _f(P.CONTACT_LOSS_S, "s", "how long a robot may lose contact before the rollout fails")
+    contact_loss_s: NonNeg = _f(
+        P.CONTACT_LOSS_S,
+        "s",
+        'control.contact_semantics = "strict": how long a robot may be asked to pull before the rollout fails as contact_lost',
+    )
+    stop: Literal["image", "ground_truth"] = _f(
+        P.STOP,
+        "",
+        'what stops the robots: "image" = the controller, when its own rho_bar < stop_rho and |phi_bar| < stop_phi_deg for stop_hold_s; "ground_truth" = the true pose meeting rho_frac and phi_deg (the evaluation of earlier versions, which no real robot could run)',
+    )
+    stop_rho: Pos = _f(P.STOP_RHO, "L", "the controller stops when rho_bar (units of the object size L) < stop_rho ...")
+    stop_phi_deg: Pos = _f(P.STOP_PHI_DEG, "deg", "... and |phi_bar| < stop_phi_deg ...")
+    stop_hold_s: Pos = _f(P.STOP_HOLD_S, "s", "... in every camera frame (vision OK) for this long")
+    pos_tol_m: Pos = _f(P.POS_TOL_M, "m", "the user's tolerance: converged when the true final position error < pos_tol_m ...")
+    ori_tol_deg: Pos = _f(P.ORI_TOL_DEG, "deg", "... and the true final orientation error < ori_tol_deg")
+    endgame_m: Pos = _f(P.ENDGAME_M, "m", 'a failure within this distance of the target is an "endgame" failure, else "early"')
+    max_gap_m: Pos = _f(
+        P.MAX_GAP_M, "m", 'control.contact_semantics = "regain": a robot farther than this behind its face has lost contact ...'
+    )
+    max_gap_s: Pos = _f(P.MAX_GAP_S, "s", "... and so has one separated from its face for longer than this")
 
 
 FIGURE_KINDS = ("auto", "pose_region", "camera", "friction", "gains", "rectifier", "noise")
