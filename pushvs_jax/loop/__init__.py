@@ -17,6 +17,7 @@ from .rollout import frame_step as frame_step
 from .rollout import initial_view as initial_view
 from .rollout import rollout as rollout
 from .rollout import summarise as summarise
+from .settings import ContactSemantics as ContactSemantics
 from .settings import ContactSpeeds as ContactSpeeds
 from .settings import DirectionSet as DirectionSet
 from .settings import DType as DType
@@ -29,5 +30,6 @@ from .settings import ReferencePoint as ReferencePoint
 from .settings import RolloutOutput as RolloutOutput
 from .settings import RolloutParams as RolloutParams
 from .settings import SmoothSignals as SmoothSignals
+from .settings import StopRule as StopRule
 from .settings import Summary as Summary
 from .settings import Trajectory as Trajectory

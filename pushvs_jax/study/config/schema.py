@@ -22,7 +22,17 @@ from pydantic import AfterValidator, BeforeValidator, ConfigDict, Field, Validat
 from pydantic.dataclasses import dataclass
 
 from ... import paper as P
-from ...loop import ContactSpeeds, DirectionSet, DType, FeatureKind, FeedforwardRate, IdealPivot, ReferencePoint
+from ...loop import (
+    ContactSemantics,
+    ContactSpeeds,
+    DirectionSet,
+    DType,
+    FeatureKind,
+    FeedforwardRate,
+    IdealPivot,
+    ReferencePoint,
+    StopRule,
+)
 from ...vision.kernels import KernelStyle
 from .axes import check_axes
 from .errors import ConfigError, Invalid, from_validation, g, got, show
@@ -360,8 +370,8 @@ class ControlConfig:
         "",
         'the object point the law (17)-(18) steers: "centroid" = G (the paper); "contact_line" = on the line of the two pushing points; "estimated" = the point without sideways motion, estimated from the image (starts at the contact line)',
     )
-    contact_semantics: Literal["regain", "strict"] = _f(
-        P.CONTACT_SEMANTICS,
+    contact_semantics: ContactSemantics = _f(
+        ContactSemantics(P.CONTACT_SEMANTICS),
         "",
         'a robot asked to pull: "regain" = it backs off, re-approaches and pushes again when its command turns positive; contact_lost only when it slid off its face or stayed separated beyond convergence.max_gap_m / max_gap_s; v < 0 and (21) are counted, not terminal. "strict" = the paper\'s reading: a pull longer than convergence.contact_loss_s is contact_lost, v < 0 is forward_motion, both terminal',
     )
@@ -393,8 +403,8 @@ class ConvergenceConfig:
         "s",
         'control.contact_semantics = "strict": how long a robot may be asked to pull before the rollout fails as contact_lost',
     )
-    stop: Literal["image", "ground_truth"] = _f(
-        P.STOP,
+    stop: StopRule = _f(
+        StopRule(P.STOP),
         "",
         'what stops the robots: "image" = the controller, when its own rho_bar < stop_rho and |phi_bar| < stop_phi_deg for stop_hold_s; "ground_truth" = the true pose meeting rho_frac and phi_deg (the evaluation of earlier versions, which no real robot could run)',
     )
