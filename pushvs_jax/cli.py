@@ -108,6 +108,7 @@ def _run(args) -> int:
         progress=not args.no_progress,
         stall_factor=args.stall_factor,
         stall_min_s=args.stall_min_s,
+        log=LOG.info,  # progress lines: diagnostics (-q silences them); the results below go to stdout
     )
     for name, res in load_study(out).items():
         print("\n".join(_summary_lines(name, res)))
@@ -121,7 +122,7 @@ def _run(args) -> int:
 
         plot_study(out)
     else:
-        print(f"figures skipped (--no-plots; draw them with pushvs plot {out})")
+        LOG.info(f"figures skipped (--no-plots; draw them with pushvs plot {out})")
     return 0
 
 
@@ -161,7 +162,6 @@ def _bench(args) -> int:
         c_engine=not args.no_c_engine,
         horizon_batch=args.horizon_batch,
         c_engine_batch=args.c_engine_batch,
-        log=lambda m: print(m, file=sys.stderr, flush=True),
         out=args.out,  # checked before any measurement, rewritten after each
     )
     print(format_table(res))
@@ -177,7 +177,6 @@ def _bench(args) -> int:
                 args.profile,
                 repeats=args.repeats,
                 linalg_n=args.profile_linalg if kind == backends[0] else 0,
-                log=lambda m: print(m, file=sys.stderr, flush=True),
             )
             print(format_profile(prof))
         print(f"profile written: {args.profile}")
@@ -378,7 +377,7 @@ def main(argv=None) -> int:
         args.out = default_out(args.command, getattr(args, "config", None))
     warning = jaxlib_lapack_deadlock()
     if warning:
-        print(f"warning: {warning}", file=sys.stderr)
+        LOG.warning(f"warning: {warning}")
     try:
         return call_with_limit(lambda: args.func(args), limit_s=None, what=f"pushvs {args.command}")
     except ConfigError as e:

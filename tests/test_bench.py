@@ -14,12 +14,20 @@ def test_bench_cli_tiny_produces_table_and_json(tmp_path, capsys):
     rc = main(["bench", "--backend", "ideal", "--sizes", "2", "--horizon-s", "0.2", "--repeats", "1", "--out", str(out),
                "--set", "run.dtype=float64"])  # the suite runs with x64 on (conftest)
     assert rc == 0
-    text = capsys.readouterr().out
-    assert "| kind | batch |" in text and "| ideal | 2 |" in text
+    r = capsys.readouterr()
+    text = r.out
+    assert "| kind | batch |" in text and "| ideal | 2 |" in text and f"written: {out}" in text
+    # the progress lines are diagnostics, on stderr through the module's logger (pushvs -q silences them)
+    assert "bench: ideal closed loop, batch 2, horizon 0.2 s" in r.err and "bench:" not in text, r
     res = json.loads(out.read_text())
     (row,) = res["rows"]
     assert row["kind"] == "ideal" and row["batch"] == 2 and row["run_s"] > 0 and row["rollouts_per_s"] > 0
     assert res["device"]["platform"] == "cpu" and res["versions"]["jax"]
+    rc = main(["-q", "bench", "--backend", "ideal", "--sizes", "2", "--horizon-s", "0.2", "--repeats", "1", "--out",
+               str(out), "--set", "run.dtype=float64"])
+    assert rc == 0
+    r = capsys.readouterr()
+    assert "| ideal | 2 |" in r.out and f"written: {out}" in r.out and r.err == "", r
 
 
 def test_bench_floor_and_c_engine_tiny():

@@ -82,3 +82,46 @@ def test_mjx_backend_writes_the_same_files(tmp_path):
     ref = doc["ideal_reference"]
     assert len(ref["cases"]) == 3 and len(ref["max_path_distance_m"]) == 3
     assert z["ideal_object_pose"].shape == z["object_pose"].shape and z["ideal_valid"].shape == z["valid"].shape
+
+# The smallest sweep the CLI tests run (tests/test_runtime.py's, halved): one case, 1 s pushes, two chunks of two,
+# so that the run prints its start, compile and first-chunk lines.
+TINY_SWEEP = """
+[run]
+horizon_s = 1.0
+[sweep]
+seed = 3
+samples = 4
+chunk = 2
+[[cases]]
+start = [4.0, -6.0, -50.0]
+"""
+
+
+def test_run_verbosity_moves_diagnostics_not_results(tmp_path, capsys):
+    """`pushvs run`'s progress lines are diagnostics on stderr (through logging): -q silences them, -v adds the
+    debug lines; the results (the summary, where to load them from) are on stdout at every level.  In this process."""
+    from pushvs_jax.cli import main
+
+    cfg = tmp_path / "tiny.toml"
+    cfg.write_text(TINY_SWEEP)
+    runs = {}
+    for flags in ([], ["-q"], ["-v"]):  # each into a directory of its own: every run computes its chunks
+        out = tmp_path / ("run" + "".join(flags))
+        assert main([*flags, "run", str(cfg), "--out", str(out), "--no-plots", "--no-progress"]) == 0
+        runs[" ".join(flags)] = r = capsys.readouterr()
+        assert f"results: pushvs_jax.load_results({str(out)!r})" in r.out, (flags, r.out)
+    for name, r in runs.items():
+        assert "4 rollouts, " in r.out and "% converged" in r.out, (name, r.out)
+        assert "pushvs run:" not in r.out and "compiling the rollout" not in r.out, (name, r.out)
+    default, quiet, verbose = (runs[k].err.splitlines() for k in ("", "-q", "-v"))
+    assert any(ln.startswith("pushvs run: 4 rollouts in 2 chunks") for ln in default), default
+    assert any(ln.startswith("compiling the rollout") for ln in default), default
+    assert any(ln.startswith("first chunk: ") for ln in default), default
+    assert any(ln.startswith("figures skipped (--no-plots") for ln in default), default
+    assert quiet == [], quiet  # no warning is due in this run: nothing at all
+    assert len(verbose) > len(default), (default, verbose)
+    assert any(ln.startswith("chunk 1 written (2 rollouts") for ln in verbose), verbose
+    assert not any(ln.startswith("chunk 1 written") for ln in default), default
+    # the default's lines are all in -v's, in the same order (the debug lines between them; times and paths differ)
+    it = iter(verbose)
+    assert all(any(v.split(" ")[:2] == d.split(" ")[:2] for v in it) for d in default), (default, verbose)

@@ -130,16 +130,21 @@ def test_ctrl_c_during_the_compile_stops_at_once(tmp_path):
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     proc = subprocess.Popen([sys.executable, "-c", SIGINT_AS_IN_A_TERMINAL, "run", str(cfg), "--out", str(out), "--no-plots"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path, env=env)
-    line = proc.stdout.readline()  # printed just before the compile starts
-    assert "pushvs run:" in line, line
-    time.sleep(0.5)
-    proc.send_signal(signal.SIGINT)
-    t0 = time.monotonic()
+    # the run's progress lines are diagnostics, on stderr (logging): "pushvs run:" is logged just before the compile
+    before: list[str] = []
     try:
-        _, err = proc.communicate(timeout=300)
+        while not any("pushvs run:" in ln for ln in before):
+            before.append(proc.stderr.readline())
+            assert before[-1], before  # stderr ended before the line came
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGINT)
+        t0 = time.monotonic()
+        out_text, err = proc.communicate(timeout=300)
     finally:
         proc.kill()
+    err = "".join(before) + err
     assert proc.returncode == 130, err
+    assert "pushvs run:" not in out_text, out_text
     assert "interrupted: the finished chunks are kept" in err
     # stopped in the compile, not after it: no chunk ran (the progress bar counts each one), none was written
     assert "rollouts/s" not in err, err

@@ -38,6 +38,7 @@ false`` until the last), so what was measured survives a later failure.
 from __future__ import annotations
 
 import copy
+import logging
 import math
 import os
 import statistics
@@ -54,6 +55,8 @@ from ..loop import batched_rollout
 from ..study.build import params_from_config, settings_from_config
 from ..study.config import ConfigError, apply_overrides
 from ..study.io import peak_device_bytes, versions, write_json_atomic
+
+_log = logging.getLogger(__name__)
 
 # MuJoCo and the MJX plant are imported inside the functions that need them: loading MJX costs about
 # half a second, which ``pushvs --help`` and ``pushvs bench --backend ideal`` need not pay.
@@ -323,7 +326,7 @@ def run_bench(
     floor: bool | None = None,
     horizon_batch: int | None = None,
     c_engine_batch: int | None = None,
-    log=print,
+    log=_log.info,
     peak: PeakMemory = PROCESS_PEAK,
     out=None,
 ) -> dict:
@@ -336,13 +339,15 @@ def run_bench(
     against the device's peak memory (the process's by default, as the device's counter is).  out: a JSON
     path, checked for writability before any measurement (``check_out``) and rewritten atomically
     (``study.io.write_json_atomic``) after each measurement with ``"complete": false`` until the last, so
-    what was measured survives a later part's failure."""
+    what was measured survives a later part's failure.  log: the progress lines (default: this module's logger
+    at INFO, which ``pushvs -q`` silences); each measured row also goes to the logger at DEBUG."""
     if out is not None:
         check_out(out)
     rows: list[dict] = []
     floor = ("mjx" in backends) if floor is None else floor
 
     def add(row: dict) -> None:
+        _log.debug("bench: measured %s", row)
         rows.append(row)
         if out is not None:
             write(_result(cfg, rows, complete=False), out)

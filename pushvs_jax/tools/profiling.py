@@ -24,6 +24,7 @@ import collections
 import glob
 import gzip
 import json
+import logging
 import os
 import time
 from pathlib import Path
@@ -43,6 +44,8 @@ from ..vision._linalg import cholesky_solve
 from .bench import loop_params, timed
 
 __all__ = ["format_profile", "linalg_rates", "profile", "stage_rates", "trace_kernels"]
+
+_log = logging.getLogger(__name__)
 
 
 def _median_time(fn, *args, repeats=3):
@@ -214,9 +217,11 @@ def format_profile(prof: dict) -> str:
 
 
 def profile(
-    cfg, backend: str, batch: int, horizon_s: float, logdir: str, repeats: int = 3, linalg_n: int = 1 << 16, log=print
+    cfg, backend: str, batch: int, horizon_s: float, logdir: str, repeats: int = 3, linalg_n: int = 1 << 16, log=_log.info
 ) -> dict:
-    """The trace of one closed-loop call, the vision stages and the linear-algebra rates; files into logdir."""
+    """The trace of one closed-loop call, the vision stages and the linear-algebra rates; files into logdir.
+
+    log: the progress lines (default: this module's logger at INFO, which ``pushvs -q`` silences)."""
     c = apply_overrides(cfg, [f"run.backend={backend}", f"run.horizon_s={horizon_s}"], validate=False)
     settings = settings_from_config(c, record=False)
     p = loop_params(c, batch)
