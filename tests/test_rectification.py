@@ -17,6 +17,7 @@ from pushvs_jax.vision import (
     image_state,
     normalise_points,
     normaliser,
+    rectifier_anisotropy,
     rectify_frame,
     similarity_residuals,
 )
@@ -346,3 +347,31 @@ def test_a_half_turn_is_never_a_similarity_whatever_the_rounding():
     _, cur_r, _ = visible_pair(cam, (1.0, -5.0, np.pi - 1e-5))
     fr = analyse(jnp.asarray(tgt), jnp.asarray(cur_r), 0.0)[0]
     assert int(fr.level) == RectifierLevel.SIMILARITY and float(fr.sin_theta) == pytest.approx(1e-5, rel=1e-3)
+
+
+# ---------------------------------------------------------------- conditioning
+
+
+def test_rectifier_anisotropy_closed_form():
+    """sigma_1 / sigma_2 of the rectifier's Jacobian: 1 for a similarity, k for a stretch, capped beyond the horizon."""
+    q = jnp.asarray(SQ * 0.8)
+    c, s = np.cos(0.7), np.sin(0.7)
+    sim = jnp.asarray([[2 * c, -2 * s, 0.3], [2 * s, 2 * c, -0.1], [0.0, 0.0, 1.0]])
+    assert abs(float(rectifier_anisotropy(sim, q)) - 1.0) < 1e-6
+    stretch = jnp.asarray(np.diag([1.0, 57.0, 1.0]))
+    assert abs(float(rectifier_anisotropy(sim @ stretch, q)) - 57.0) < 1e-6
+    # projective: against the Jacobian's singular values by autodiff, at each point
+    T = jnp.asarray([[1.0, 0.2, 0.0], [0.1, 3.0, 0.0], [0.3, -0.4, 1.0]])
+    worst = 0.0
+    for p in np.asarray(q):
+        J = jax.jacfwd(lambda x: (T[:2, :2] @ x + T[:2, 2]) / (T[2, :2] @ x + T[2, 2]))(jnp.asarray(p))
+        sv = np.linalg.svd(np.asarray(J), compute_uv=False)
+        worst = max(worst, sv[0] / sv[1])
+    assert abs(float(rectifier_anisotropy(T, q)) - worst) < 1e-9 * worst
+    # a point on the far side of the horizon, and weights leaving it out
+    far = jnp.concatenate([q, jnp.asarray([[0.0, 3.0]])])
+    assert float(rectifier_anisotropy(T, far)) == 1.0 / np.finfo(np.float64).eps
+    w = jnp.asarray([1.0] * 4 + [0.0])
+    assert abs(float(rectifier_anisotropy(T, far, w)) - worst) < 1e-9 * worst
+    g = jax.grad(lambda t: rectifier_anisotropy(T.at[1, 1].set(t), q))(3.0)
+    assert np.isfinite(float(g))

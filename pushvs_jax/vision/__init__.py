@@ -14,6 +14,7 @@ from .kernels import kernel_style as kernel_style
 from .pipeline import VisionOutput as VisionOutput
 from .pipeline import VisionStatus as VisionStatus
 from .pipeline import observe as observe
+from .rectification import ANISOTROPY_MAX as ANISOTROPY_MAX
 from .rectification import FrameRectification as FrameRectification
 from .rectification import Normaliser as Normaliser
 from .rectification import RectifierLevel as RectifierLevel
@@ -21,6 +22,7 @@ from .rectification import RectifierMode as RectifierMode
 from .rectification import RectifierState as RectifierState
 from .rectification import affine_rectifier as affine_rectifier
 from .rectification import affine_residuals as affine_residuals
+from .rectification import anisotropy_limit as anisotropy_limit
 from .rectification import det_normalise as det_normalise
 from .rectification import dual_conic as dual_conic
 from .rectification import fuse_rectifiers as fuse_rectifiers
@@ -28,6 +30,7 @@ from .rectification import initial_rectifier_state as initial_rectifier_state
 from .rectification import normalise_points as normalise_points
 from .rectification import normaliser as normaliser
 from .rectification import normaliser_matrix as normaliser_matrix
+from .rectification import rectifier_anisotropy as rectifier_anisotropy
 from .rectification import rectifier_from_conic as rectifier_from_conic
 from .rectification import rectify_frame as rectify_frame
 from .rectification import similarity_residuals as similarity_residuals
@@ -40,6 +43,7 @@ from .state import similarity_points as similarity_points
 from .state import target_polygon as target_polygon
 
 __all__ = [
+    "ANISOTROPY_MAX",
     "FrameRectification",
     "HomographyResult",
     "HomographyStatus",
@@ -54,6 +58,7 @@ __all__ = [
     "active_kernels",
     "affine_rectifier",
     "affine_residuals",
+    "anisotropy_limit",
     "canonical_points",
     "det_normalise",
     "dual_conic",
@@ -68,6 +73,7 @@ __all__ = [
     "normaliser_matrix",
     "normalize_homography",
     "observe",
+    "rectifier_anisotropy",
     "rectifier_from_conic",
     "rectify_frame",
     "reprojection_error",

@@ -22,8 +22,10 @@ from .rectification import (
     RectifierLevel,
     RectifierMode,
     RectifierState,
+    anisotropy_limit,
     normalise_points,
     normaliser,
+    rectifier_anisotropy,
     rectify_frame,
     update_rectifier,
 )
@@ -33,7 +35,7 @@ from .state import ImageState, image_state
 class VisionStatus(enum.IntEnum):
     OK = 0  # similarity rectifier in use
     AFFINE_ONLY = 1  # only the horizon is known (pure translation so far): angles distorted
-    DEGENERATE = 2  # no rectifier yet, or this frame's homography is unusable
+    DEGENERATE = 2  # no rectifier yet, this frame's homography is unusable, or the rectification is ill-conditioned
 
 
 class VisionOutput(NamedTuple):
@@ -42,6 +44,7 @@ class VisionOutput(NamedTuple):
     frame: FrameRectification
     homography_status: jax.Array
     status: jax.Array
+    anisotropy: jax.Array  # rectifier_anisotropy of the rectifier in use over the target and current points
 
 
 def observe(
@@ -54,8 +57,27 @@ def observe(
     *,
     frame_gate=0.2,
     hold_gate=0.5,
+    max_anisotropy=None,
 ) -> VisionOutput:
     """Process one camera frame.
+
+    No silent wrong state: at grazing views (the camera a degree or two above
+    the object's plane) the image of the object is a sliver, and in float32
+    the rectification built from it can be wrong by tens of degrees while
+    every other test passes.  The frame is then flagged DEGENERATE by a
+    conditioning test on the rectification alone (no camera):
+    ``rectifier_anisotropy`` of the rectifier in use, the largest ratio of
+    the singular values of its Jacobian at the target and current points
+    (about 1 / sin(elevation)), must not exceed ``max_anisotropy``.
+
+    Documented bound (docs/conditions.md, "Grazing views"; tests/test_grazing.py):
+    in float32, every frame reported OK with a similarity rectifier has
+    phi_bar and alpha_bar within 2 deg of the truth (measured: 0.023 deg
+    and 0.041 deg at most over the grazing cameras of
+    benchmarks/grazing_views.py, noise-free pixels; the bound is not one on
+    pixel noise).  The default limit is 30 in float32 (the first frame off
+    by more than 2 deg had an anisotropy of 49.6) and 1000 in float64
+    (``rectification.ANISOTROPY_MAX``).  The paper's camera gives 2.5 at most.
 
     Args:
       target_px: (N, 2) the target image's features (pixels), N >= 4.
@@ -64,9 +86,11 @@ def observe(
       mode: RectifierMode (static).
       delta: motion direction in the object (rad), see ``image_state``.
       weights: optional (N,) visibility weights of the current features.
+      frame_gate, hold_gate: the |sin theta| gates of ``update_rectifier``.
+      max_anisotropy: the conditioning limit (None: ``anisotropy_limit`` of the points' type).
 
     Returns:
-      VisionOutput with the state, the updated rectifier and a VisionStatus.
+      VisionOutput with the state, the updated rectifier, a VisionStatus and the anisotropy.
     """
     nrm = normaliser(target_px)
     tq = normalise_points(nrm, target_px)
@@ -76,9 +100,11 @@ def observe(
     frame = rectify_frame(hom.H, tq)
     new = update_rectifier(rectifier, frame, tq, mode, frame_gate=frame_gate, hold_gate=hold_gate, valid=ok_h)
     state = image_state(tq, cq, new.T, delta, weights)
+    kappa = jnp.maximum(rectifier_anisotropy(new.T, tq), rectifier_anisotropy(new.T, cq, weights))
+    limit = anisotropy_limit(tq.dtype) if max_anisotropy is None else max_anisotropy
     status = jnp.where(
-        ~ok_h | (new.level == RectifierLevel.NONE),
+        ~ok_h | (new.level == RectifierLevel.NONE) | ~(kappa <= limit),
         VisionStatus.DEGENERATE,
         jnp.where(new.level == RectifierLevel.AFFINE, VisionStatus.AFFINE_ONLY, VisionStatus.OK),
     ).astype(jnp.int32)
-    return VisionOutput(state=state, rectifier=new, frame=frame, homography_status=hom.status, status=status)
+    return VisionOutput(state=state, rectifier=new, frame=frame, homography_status=hom.status, status=status, anisotropy=kappa)

@@ -272,6 +272,66 @@ def rectify_frame(H_q, target_q, *, translation_tol=None, identity_tol=None) -> 
     )
 
 
+# ---------------------------------------------------------------- conditioning
+
+# Largest rectifier anisotropy (``rectifier_anisotropy``) at which the vision still reports a state, by
+# floating type.  float32: measured over grazing cameras (benchmarks/grazing_views.py, docs/conditions.md,
+# "Grazing views"): every frame whose phi_bar was off by more than 2 deg had an anisotropy of 49.6 or more
+# (elevation of the camera above the object's plane 1.25 deg or less); with 30 or less the worst error of a
+# frame was 0.023 deg.  30 (about 1.9 deg of elevation) keeps a factor 1.65 below the first wrong frame.
+# float64 carries 2^29 times less rounding; its limit, 1000 (about 0.06 deg of elevation), is not measured
+# over grazing cameras: it only keeps every view that float64 runs use (the paper's camera: 2.5) reported.
+ANISOTROPY_MAX = {"float32": 30.0, "float64": 1000.0}
+
+
+def anisotropy_limit(dtype) -> float:
+    """The largest ``rectifier_anisotropy`` with which ``observe`` reports a state, for this floating type."""
+    return ANISOTROPY_MAX["float64" if jnp.dtype(dtype) == jnp.float64 else "float32"]
+
+
+def rectifier_anisotropy(T, q, weights=None):
+    """Conditioning of the rectification: how unequally T stretches the image around the points q.
+
+    The map q -> T q (projective) has at each image point a 2x2 Jacobian J;
+    its singular values' ratio sigma_1 / sigma_2 >= 1 is how much more T
+    stretches image errors across than along the least stretched direction.
+    For a plane seen at an elevation e (the angle between the line of sight
+    and the plane) it is about 1 / sin(e): 1 seen from straight above, 2.2
+    for the paper's camera, 57 at 1 deg.  A point on or beyond the horizon of
+    T (w of opposite sign to the target centroid's) or a singular J count as
+    infinitely anisotropic (capped at 1 / eps, finite for gradients).  Only
+    image quantities enter: T and the points, no camera.
+
+    Closed form: with T = [[A, t], [v^T, w]], w(q) = v.q + w and
+    M = w(q) A - (A q + t) v^T = w(q)^2 J, ||M||_F^2 / |det M| = kappa + 1 / kappa.
+
+    Args:
+      T: (3, 3) rectifier in normalised image coordinates (``RectifierState.T``).
+      q: (N, 2) normalised image points.
+      weights: optional (N,); points with weight <= 0 are left out.
+
+    Returns:
+      The largest anisotropy over the used points (a scalar >= 1; 1 if none is used).
+    """
+    check_matrix3("T", T)
+    check_points("q", q)
+    dtype = jnp.result_type(T, q)
+    eps = jnp.finfo(dtype).eps
+    cap = 1.0 / eps
+    A, t, v, w0 = T[:2, :2], T[:2, 2], T[2, :2], T[2, 2]
+    lin = matmul(q, A.T) + t  # (N, 2): A q + t
+    w = matmul(q, v) + w0  # (N,)
+    M = w[:, None, None] * A[None] - lin[:, :, None] * v[None, None, :]
+    f2 = jnp.sum(M * M, axis=(1, 2))
+    det = jnp.abs(M[:, 0, 0] * M[:, 1, 1] - M[:, 0, 1] * M[:, 1, 0])
+    r = jnp.clip(safe_div(f2, det, jnp.finfo(dtype).tiny), 2.0, cap)  # kappa + 1 / kappa
+    kappa = 0.5 * (r + safe_sqrt(r * r - 4.0))
+    same_side = w * w0 > 0
+    kappa = jnp.where(same_side & (det > 0), kappa, cap)
+    used = jnp.ones(q.shape[:1], bool) if weights is None else jnp.asarray(weights) > 0
+    return jnp.max(jnp.where(used, kappa, 1.0))
+
+
 # ---------------------------------------------------------------- fusion
 
 
