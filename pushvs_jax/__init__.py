@@ -6,11 +6,12 @@ room's package keeps its full API: ``pushvs_jax.vision``, ``pushvs_jax.control``
 
 Importing the package changes nothing in the process: no environment variable, no XLA flag, no JAX setting.
 
-Example (the paper's three pushes, float32, 120 s each):
+Example (the paper's three pushes, float32, 120 s each; the controller stops them from the image, and the
+true final pose is graded against the tolerance, 5 cm and 2 degrees):
     >>> import pushvs_jax as pv
-    >>> out = pv.batched_rollout(pv.LoopSettings.paper())(pv.RolloutParams.paper())
-    >>> out.summary.converged.tolist(), [round(float(t), 1) for t in out.summary.t_converge]
-    ([True, True, True], [42.2, 41.0, 41.6])
+    >>> s = pv.batched_rollout(pv.LoopSettings.paper())(pv.RolloutParams.paper()).summary
+    >>> [pv.Outcome(int(o)).name for o in s.outcome], [round(float(t), 1) for t in s.t_stop]
+    (['CONVERGED', 'CONVERGED', 'CONVERGED'], [49.3, 52.0, 50.2])
 """
 
 from ._version import __version__ as __version__
@@ -23,6 +24,7 @@ from .control import object_command as object_command
 
 # the closed loop and its plants
 from .failures import Failure as Failure
+from .failures import Outcome as Outcome
 from .loop import LoopSettings as LoopSettings
 from .loop import RolloutOutput as RolloutOutput
 from .loop import RolloutParams as RolloutParams

@@ -59,6 +59,41 @@ MESSAGES = {
 
 FAILURE_NAMES = Failure.names()
 
+
+class Outcome(enum.IntEnum):
+    """How a rollout ended, graded as a user would on a real robot (ground truth judges, it never steers).
+
+    CONVERGED: the true final pose is within the user's tolerance (``convergence.pos_tol_m``, ``ori_tol_deg``),
+    after the controller's own stop, at the horizon, or where the rollout ended.  STOPPED_OUTSIDE_TOLERANCE: the
+    controller stopped by itself, outside the tolerance.  FAILED: anything else (a terminal failure, or the
+    horizon reached outside the tolerance: ``Failure.NOT_CONVERGED``).
+    """
+
+    CONVERGED = 0
+    STOPPED_OUTSIDE_TOLERANCE = 1
+    FAILED = 2
+
+    @classmethod
+    def names(cls) -> list[str]:
+        return [m.name.lower() for m in sorted(cls, key=int)]
+
+
+class Phase(enum.IntEnum):
+    """Where a failed rollout failed: NONE (it did not fail), EARLY, or ENDGAME (the object within
+    ``convergence.endgame_m`` of the target when it failed)."""
+
+    NONE = 0
+    EARLY = 1
+    ENDGAME = 2
+
+    @classmethod
+    def names(cls) -> list[str]:
+        return [m.name.lower() for m in sorted(cls, key=int)]
+
+
+OUTCOME_NAMES = Outcome.names()
+PHASE_NAMES = Phase.names()
+
 # The MJX plant's own order: a tipped or penetrated box also slides and loses its contacts in the same
 # frame, so the cause is reported before its consequences (NUMERICAL first as everywhere).  These codes
 # are the plant's alone and never compete with the loop's (the plant's code is applied after the loop's).

@@ -85,9 +85,58 @@ def test_sweep_equals_the_golden_run(fresh):
     assert new["config_hash"] == old["config_hash"], "the config hash changed: old run directories would not resume"
 
 
+# The earlier semantics' grade is the new strict grade: (old key, its place in the new output).
+LEGACY_CASE_KEYS = {
+    "converged": ("strict", "converged"),
+    "time_to_converge_s": ("strict", "time_to_converge_s"),
+    "failure": ("strict", "failure"),
+    "failure_time_s": ("strict", "failure_time_s"),
+}
+LEGACY_ARRAYS = {"converged": "strict_converged", "t_converge": "t_strict_converge", "failure": "strict_failure",
+                 "t_failure": "t_strict_failure"}
+
+
+def as_legacy_summary(new: dict) -> dict:
+    """A summary.json of the new code with the strict grade where the earlier code kept its one grade."""
+    out = json.loads(json.dumps(new))
+    for doc in [out] + ([out["ideal_reference"]] if "ideal_reference" in out else []):
+        for row in doc["cases"]:
+            for old, (sec, key) in LEGACY_CASE_KEYS.items():
+                row[old] = row[sec][key]
+    return out
+
+
+def as_legacy_npz(new_file, arrays_map, out_file):
+    new = dict(np.load(new_file))
+    for old, key in arrays_map.items():
+        if key in new:
+            new[old] = new[key]
+    np.savez(out_file, **new)
+    return out_file
+
+
+@pytest.mark.parametrize("plant", ["ideal", "mjx"])
+def test_the_earlier_semantics_are_two_keys_away(fresh, plant, tmp_path):
+    """convergence.stop = "ground_truth" and control.contact_semantics = "strict" give what the code gave before
+    the semantics changed (tests/golden/legacy/, recorded then), its grade now the strict grade."""
+    new = as_legacy_summary(json.loads((fresh / f"legacy_paper_{plant}.summary.json").read_text()))
+    old = json.loads((GOLDEN / "legacy" / f"paper_{plant}.summary.json").read_text())
+    compare_json(new, old)
+    npz = as_legacy_npz(fresh / f"legacy_paper_{plant}.trajectories.npz", {"failure": "strict_failure"}, tmp_path / "t.npz")
+    compare_npz(npz, GOLDEN / "legacy" / f"paper_{plant}.trajectories.npz")
+
+
+def test_the_earlier_sweep_is_two_keys_away(fresh, tmp_path):
+    npz = as_legacy_npz(fresh / "legacy_sweep_results.npz", LEGACY_ARRAYS, tmp_path / "r.npz")
+    compare_npz(npz, GOLDEN / "legacy" / "sweep_results.npz")
+    new = json.loads((fresh / "legacy_sweep_manifest.json").read_text())
+    old = json.loads((GOLDEN / "legacy" / "sweep_manifest.json").read_text())
+    compare_json(new["config"], old["config"])  # the hash differs: the config has the new keys
+
+
 def test_the_comparison_can_fail():
     """The checks above are not vacuous: a change in the 10th digit, a lost key or a flipped flag fails."""
-    old = json.loads((GOLDEN / "paper_ideal.summary.json").read_text())
+    old = json.loads((GOLDEN / "legacy" / "paper_ideal.summary.json").read_text())
     new = json.loads(json.dumps(old))
     new["cases"][0]["final_position_error_m"] *= 1 + 1e-8
     with pytest.raises(AssertionError, match="final_position_error_m"):

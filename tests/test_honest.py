@@ -158,8 +158,15 @@ def test_results_to_dataframe(tmp_path):
     assert len(df) == N
     axes = ["gains.k_alpha", "camera.noise_px", "object.mu_c"]
     assert list(df.columns[:3]) == axes and {"case", "case_name", "row", "failure_name"} <= set(df.columns)
+    from pushvs_jax.study.table import CODE_NAMES
+
     for k in res:
-        np.testing.assert_array_equal(df[k].to_numpy(), res[k], err_msg=k)
+        col = f"{k}_code" if k in CODE_NAMES else k  # code columns come by name, their codes beside them
+        np.testing.assert_array_equal(df[col].to_numpy(), res[k], err_msg=k)
+    for k, names in CODE_NAMES.items():
+        assert df[k].tolist() == [names[int(c)] for c in res[k]], k
+    assert set(df["outcome"]) <= {"converged", "stopped_outside_tolerance", "failed"}
+    assert ((df["failure"] == "none") == (df["outcome"] != "failed")).all()
     assert df["row"].tolist() == list(range(N)) and df["case_name"].tolist() == ["case0"] * 4 + ["case1"] * 4
     assert df["failure_name"].tolist() == [FAILURE_NAMES[int(c)] for c in res["failure"]]
     units = df.attrs["units"]

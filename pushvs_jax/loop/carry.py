@@ -20,10 +20,12 @@ class Accumulators(NamedTuple):
     n23: jax.Array  # frames violating (23)
     naff: jax.Array  # frames on an affine-only rectifier
     npull: jax.Array  # frames in which a robot was asked to pull
+    t21: jax.Array  # s: the first frame violating (21) (NaN if none)
 
     @classmethod
     def zeros(cls, dtype) -> Accumulators:
         return cls(
+            t21=jnp.array(jnp.nan, dtype),
             min_speed=jnp.array(jnp.inf, dtype),
             max_alpha=jnp.zeros((), dtype),
             max_drift=jnp.zeros((), dtype),
@@ -50,6 +52,17 @@ class FeedforwardMemory(NamedTuple):
     have: jax.Array
 
 
+class StrictGrade(NamedTuple):
+    """The earlier evaluation, kept beside the new one: the first event of the strict semantics (a pull longer
+    than ``pull_grace``, v < 0, ...) fails it; the true pose meeting ``rho_frac``, ``phi_tol`` first converges it."""
+
+    alive: jax.Array  # neither yet
+    failure: jax.Array  # Failure code (int32; NONE if none)
+    t_fail: jax.Array  # s (NaN if none)
+    converged: jax.Array
+    t_conv: jax.Array  # s (NaN if never)
+
+
 class FrameCarry(NamedTuple):
     """What one camera frame hands the next (the ``jax.lax.scan`` carry)."""
 
@@ -58,8 +71,10 @@ class FrameCarry(NamedTuple):
     alive: jax.Array  # the rollout still runs
     failure: jax.Array  # Failure code (int32)
     t_fail: jax.Array  # s (NaN if none)
-    converged: jax.Array
-    t_conv: jax.Array  # s (NaN if never)
+    stopped: jax.Array  # the robots were stopped by the stop rule (``settings.stop_rule``)
+    t_stop: jax.Array  # s (NaN if never)
+    n_near: jax.Array  # consecutive frames meeting the image stop rule
+    strict: StrictGrade
     acc: Accumulators
     n_degen: jax.Array  # consecutive frames of degenerate vision
     n_pull: jax.Array  # consecutive frames in which a robot was asked to pull

@@ -38,7 +38,7 @@ from ..control import (
     robot_turn_rates,
     update_pivot_estimate,
 )
-from ..failures import Failure, first_failure
+from ..failures import Failure, Outcome, Phase, first_failure
 from ..geometry import motion_frame, polar_state, wrap
 from ..sim.camera import add_pixel_noise, project
 from ..sim.ideal import faces_of
@@ -63,8 +63,9 @@ from ..vision import (
     rectify_frame,
     target_polygon,
 )
-from .carry import Accumulators, FeedforwardMemory, FrameCarry, PivotMemory
+from .carry import Accumulators, FeedforwardMemory, FrameCarry, PivotMemory, StrictGrade
 from .settings import (
+    ContactSemantics,
     ContactSpeeds,
     DirectionSet,
     FeedforwardRate,
@@ -74,6 +75,7 @@ from .settings import (
     RolloutOutput,
     RolloutParams,
     SmoothSignals,
+    StopRule,
     Summary,
     Trajectory,
 )
@@ -337,40 +339,43 @@ class FrameJudgement(NamedTuple):
 
     degenerate: jax.Array  # the vision could not give a state this frame
     n_degen: jax.Array  # consecutive degenerate frames
-    pulling: jax.Array  # a robot was asked to pull (it stops at the face instead)
+    pulling: jax.Array  # a robot was asked to pull (it backs off, "regain", or stops at the face, "strict")
     n_pull: jax.Array  # consecutive pulling frames
     viol21: jax.Array  # condition (21) violated: |alpha_bar| or |psi_bar| beyond pi/2
     viol23: jax.Array  # condition (23) violated: the angular-speed margin is negative
-    code: jax.Array  # the first controller-side Failure of the frame (NONE if none)
+    code: jax.Array  # the first terminal Failure of the frame under ``settings.contact_semantics`` (NONE if none)
+    strict_code: jax.Array  # the same under the strict semantics (the strict grade)
 
 
 def judge(c: FrameCarry, m: Measurement, v, w, speed, pose, model: ControllerModel, settings: LoopSettings) -> FrameJudgement:
-    """The frame's controller-side events and the first failure among them (failures.first_failure)."""
+    """The frame's controller-side events and the first failure among them (failures.first_failure).
+
+    Under both semantics a NaN, a feature out of view, a vision degenerate beyond its grace time (and, with
+    ``strict_angular_speed``, (23)) end the rollout; under "strict" also a pull longer than ``pull_grace``
+    (CONTACT_LOST) and v < 0 (FORWARD_MOTION).  Under "regain" those two are counted, not terminal.
+    """
     st = m.state
     degenerate = m.out.status == VisionStatus.DEGENERATE
     n_degen = jnp.where(degenerate, c.n_degen + 1, 0)
-    # A robot asked to pull stops at the face instead (it cannot pull); if that
-    # lasts longer than the grace time, it has lost contact.
     pulling = (jnp.min(speed) < 0) & ~degenerate
     n_pull = jnp.where(pulling, c.n_pull + 1, 0)
     viol21 = (jnp.abs(st.alpha_bar) > jnp.pi / 2) | (jnp.abs(st.psi_bar) > jnp.pi / 2)
     viol23 = angular_speed_margin(v, w, model.r_norm[0], model.r_norm[1]) < 0
     finite = jnp.all(jnp.isfinite(jnp.stack([st.rho_bar, st.alpha_bar, st.phi_bar, v, w]))) & jnp.all(jnp.isfinite(pose))
-    code = first_failure(
-        {
-            Failure.NUMERICAL: ~finite,
-            Failure.OUT_OF_VIEW: ~m.visible,
-            Failure.VISION_DEGENERATE: n_degen > settings.degenerate_grace,
-            Failure.FORWARD_MOTION: (v < 0) & ~degenerate,
-            Failure.CONTACT_LOST: n_pull > settings.pull_grace,
-            Failure.ANGULAR_SPEED: viol23 & ~degenerate & jnp.array(settings.strict_angular_speed),
-        }
-    )
-    return FrameJudgement(degenerate, n_degen, pulling, n_pull, viol21, viol23, code)
+    both = {
+        Failure.NUMERICAL: ~finite,
+        Failure.OUT_OF_VIEW: ~m.visible,
+        Failure.VISION_DEGENERATE: n_degen > settings.degenerate_grace,
+        Failure.ANGULAR_SPEED: viol23 & ~degenerate & jnp.array(settings.strict_angular_speed),
+    }
+    strict = {**both, Failure.FORWARD_MOTION: (v < 0) & ~degenerate, Failure.CONTACT_LOST: n_pull > settings.pull_grace}
+    strict_code = first_failure(strict)
+    code = strict_code if settings.contact_semantics == ContactSemantics.STRICT else first_failure(both)
+    return FrameJudgement(degenerate, n_degen, pulling, n_pull, viol21, viol23, code, strict_code)
 
 
-def accumulate(acc: Accumulators, j: FrameJudgement, m: Measurement, act, min_speed_cmd, drift) -> Accumulators:
-    """The summary's running extremes and counts, after one frame (``act``: the robots acted in it)."""
+def accumulate(acc: Accumulators, j: FrameJudgement, m: Measurement, act, min_speed_cmd, drift, t) -> Accumulators:
+    """The summary's running extremes and counts, after one frame (``act``: the robots acted in it; ``t``: its time)."""
     return Accumulators(
         min_speed=jnp.where(act & ~j.degenerate, jnp.minimum(acc.min_speed, min_speed_cmd), acc.min_speed),
         max_alpha=jnp.where(act, jnp.maximum(acc.max_alpha, jnp.abs(m.state.alpha_bar)), acc.max_alpha),
@@ -379,12 +384,17 @@ def accumulate(acc: Accumulators, j: FrameJudgement, m: Measurement, act, min_sp
         n23=acc.n23 + (act & j.viol23),
         naff=acc.naff + (act & (m.out.status == VisionStatus.AFFINE_ONLY)),
         npull=acc.npull + (act & j.pulling),
+        t21=jnp.where(jnp.isnan(acc.t21) & act & j.viol21, t, acc.t21),
     )
 
 
-def frame_record(t, pose, robots, m: Measurement, v, w, speed, turn, on_face, act, model: ControllerModel) -> FrameRecord:
-    """What the trajectory keeps of one frame."""
+def frame_record(t, pose, pose_next, robots, m: Measurement, cmd, on_face, act, model: ControllerModel, dt) -> FrameRecord:
+    """What the trajectory keeps of one frame (``cmd``: the law's (v, omega), the robots' speeds and turn rates)."""
     st = m.state
+    v, w, speed, turn = cmd
+    # The object's actual twist over the frame: G's displacement along the motion direction, and its turn.
+    dtheta = wrap(pose_next[2] - pose[2])
+    _, d_mid = motion_frame(pose[2] + model.delta + 0.5 * dtheta)
     return FrameRecord(
         t=t,
         object_pose=pose,
@@ -397,13 +407,41 @@ def frame_record(t, pose, robots, m: Measurement, v, w, speed, turn, on_face, ac
         valid=act,
         features_px=m.features_px,
         marker_px=jnp.stack([m.marker_px[:2], m.marker_px[2:]], axis=1),
+        object_vel=jnp.stack([jnp.dot(pose_next[:2] - pose[:2], d_mid), dtheta]) / dt,
+        vision_status=m.out.status.astype(jnp.int32),
     )
+
+
+def strict_grade(s: StrictGrade, running, j: FrameJudgement, lost, moved, reached, t, dt) -> StrictGrade:
+    """The strict grade after one frame (``running``: the rollout ran into this frame; ``lost``: the plant lost a
+    contact; ``moved``: the robots moved; ``reached``: the true pose after the frame meets rho_frac and phi_tol)."""
+    live = s.alive & running
+    fail = live & (j.strict_code != Failure.NONE)
+    lost = live & ~fail & lost
+    conv = live & ~fail & ~lost & moved & reached
+    return StrictGrade(
+        alive=s.alive & ~fail & ~lost & ~conv,
+        failure=jnp.where(fail, j.strict_code, jnp.where(lost, jnp.int32(Failure.CONTACT_LOST), s.failure)),
+        t_fail=jnp.where(fail, t, jnp.where(lost, t + dt, s.t_fail)),
+        converged=s.converged | conv,
+        t_conv=jnp.where(conv, t + dt, s.t_conv),
+    )
+
+
+def image_stop(c: FrameCarry, m: Measurement, settings: LoopSettings) -> tuple[jax.Array, jax.Array]:
+    """The controller's own stop rule: (frames in a row with the vision OK and rho_bar < stop_rho and
+    |phi_bar| < stop_phi, or rho_bar < stop_rho_min; whether that reaches ``stop_frames``).  Never with ``stop_rule = "ground_truth"`` or ``smooth``."""
+    near = (m.state.rho_bar < settings.stop_rho) & (jnp.abs(m.state.phi_bar) < settings.stop_phi)
+    near = (near | (m.state.rho_bar < settings.stop_rho_min)) & (m.out.status == VisionStatus.OK)
+    n_near = jnp.where(near, c.n_near + 1, 0)
+    on = settings.stop_rule == StopRule.IMAGE and not settings.smooth
+    return n_near, (n_near >= settings.stop_frames) & jnp.array(on)
 
 
 def frame_step(
     c: FrameCarry, key, see: Eye, model: ControllerModel, plant: Plant, p: RolloutParams, rho0, settings: LoopSettings
 ) -> tuple[FrameCarry, tuple[FrameRecord, SmoothSignals | None]]:
-    """One camera frame: see, decide, check the failures, and move the plant for ``substeps`` steps.
+    """One camera frame: see, decide, check the failures and the stop rule, and move the plant ``substeps`` steps.
 
     Args:
       c: the carry from the previous frame.
@@ -415,55 +453,56 @@ def frame_step(
     Returns:
       (the next carry, (this frame's FrameRecord, its SmoothSignals or None)).
     """
-    dtype = settings.float_dtype
-    t = c.frame.astype(dtype) * settings.camera_dt
-    pose = plant.object_pose(c.plant)
-    robots = plant.robot_poses(c.plant)
+    dtype, dt = settings.float_dtype, settings.camera_dt
+    t = c.frame.astype(dtype) * dt
+    pose, robots = plant.object_pose(c.plant), plant.robot_poses(c.plant)
     m = measure(c, see, pose, robots, key, model, p, settings)
-    st = m.state
     v, w, speed, turn = command(m, c, model, p, settings)
     j = judge(c, m, v, w, speed, pose, model, settings)
-    any_event = j.code != Failure.NONE
-    fail_now = c.alive & any_event
-    failure = jnp.where(fail_now, j.code, c.failure)
-    t_fail = jnp.where(fail_now, t, c.t_fail)
-    act = c.alive if settings.smooth else c.alive & ~any_event
-    # While the vision is degenerate (within the grace time) the robots stop.
+    n_near, stop_now = image_stop(c, m, settings)
+    fail_now = c.alive & (j.code != Failure.NONE)
+    act = c.alive if settings.smooth else c.alive & ~fail_now
+    stop_now = act & stop_now
+    move = act & ~stop_now & ~j.degenerate  # degenerate (within the grace time) or stopped: the robots stand still
     min_speed_cmd = jnp.min(speed)
-    speed = jnp.where(act & ~j.degenerate, jnp.maximum(speed, 0.0), 0.0)
-    turn = jnp.where(act & ~j.degenerate, turn, 0.0)
-
+    floor = 0.0 if settings.contact_semantics == ContactSemantics.STRICT else -jnp.inf  # "strict": stop at the face
+    speed = jnp.where(move, jnp.maximum(speed, floor), 0.0)
+    turn = jnp.where(move, turn, 0.0)
     pstate_n, on_face, plant_code = plant.step(c.plant, speed, turn)
-    lost = act & (plant_code != Failure.NONE)
-    failure = jnp.where(lost, plant_code, failure)
-    t_fail = jnp.where(lost, t + settings.camera_dt, t_fail)
-    pstate_n = jax.tree.map(lambda a, b: jnp.where(act, a, b), pstate_n, c.plant)
-    ts = polar_state(plant.object_pose(pstate_n), model.delta)
-    now_conv = act & ~lost & (ts[0] < settings.rho_frac * rho0) & (jnp.abs(ts[2]) < settings.phi_tol)
-    rec = frame_record(t, pose, robots, m, v, w, speed, turn, on_face, act, model)
+    pstate_n = jax.tree.map(lambda a, b: jnp.where(act & ~stop_now, a, b), pstate_n, c.plant)
+    lost = act & ~stop_now & (plant_code != Failure.NONE)
+    failure = jnp.where(fail_now, j.code, jnp.where(lost, plant_code, c.failure))
+    t_fail = jnp.where(fail_now, t, jnp.where(lost, t + dt, c.t_fail))
+    pose_n = plant.object_pose(pstate_n)
+    ts = polar_state(pose_n, model.delta)
+    reached = (ts[0] < settings.rho_frac * rho0) & (jnp.abs(ts[2]) < settings.phi_tol)
+    gt_stop = act & ~stop_now & ~lost & reached & (settings.stop_rule == StopRule.GROUND_TRUTH) & (not settings.smooth)
+    rec = frame_record(t, pose, pose_n, robots, m, (v, w, speed, turn), on_face, act, model, dt)
     # What study.optimize builds its smooth objective from: the true state after the frame's motion,
     # the smallest commanded robot speed (before the robots refuse to pull) and the commands.
     sig = SmoothSignals(true_state=ts, min_speed=min_speed_cmd, cmd=jnp.stack([v, w]), valid=act) if settings.smooth else None
     # "estimated": only frames in which the robots pushed count: the next frame's motion is theirs.
     pivot = (
-        PivotMemory(m.pivot_sums, st.position, st.phi_bar, act & ~j.degenerate)
+        PivotMemory(m.pivot_sums, m.state.position, m.state.phi_bar, move)
         if settings.reference_point == ReferencePoint.ESTIMATED
         else c.pivot
     )
     carry = FrameCarry(
         plant=pstate_n,
         rectifier=m.out.rectifier,
-        alive=act if settings.smooth else act & ~lost & ~now_conv,
+        alive=act if settings.smooth else act & ~stop_now & ~lost & ~gt_stop,
         failure=failure,
         t_fail=t_fail,
-        converged=c.converged | now_conv,
-        t_conv=jnp.where(now_conv & ~c.converged, t + settings.camera_dt, c.t_conv),
-        acc=accumulate(c.acc, j, m, act, min_speed_cmd, plant.drift(pstate_n)),
+        stopped=c.stopped | stop_now | gt_stop,
+        t_stop=jnp.where(stop_now, t, jnp.where(gt_stop, t + dt, c.t_stop)),
+        n_near=n_near,
+        strict=strict_grade(c.strict, c.alive, j, plant_code != Failure.NONE, act & ~stop_now, reached, t, dt),
+        acc=accumulate(c.acc, j, m, act, min_speed_cmd, plant.drift(pstate_n), t),
         n_degen=j.n_degen,
         n_pull=j.n_pull,
         frame=c.frame + 1,
         pivot=pivot,
-        feedforward=FeedforwardMemory(st.phi_bar, m.out.status == VisionStatus.OK),
+        feedforward=FeedforwardMemory(m.state.phi_bar, m.out.status == VisionStatus.OK),
     )
     return carry, (rec, sig)
 
@@ -485,14 +524,17 @@ def initial_carry(p: RolloutParams, model: ControllerModel, rect: RectifierState
     fail0 = jnp.where(model.feasible, Failure.NONE, Failure.NO_FEASIBLE_PUSHING_POINTS).astype(jnp.int32)
     fail0 = jnp.where(model.visible, fail0, jnp.int32(Failure.OUT_OF_VIEW))
     fail0 = jnp.where(jnp.all(jnp.isfinite(p.start)), fail0, jnp.int32(Failure.NUMERICAL))
+    t_fail0 = jnp.where(fail0 == Failure.NONE, nan, 0.0)
     return FrameCarry(
         plant=plant.state0,
         rectifier=rect,
         alive=fail0 == Failure.NONE,
         failure=fail0,
-        t_fail=jnp.where(fail0 == Failure.NONE, nan, 0.0),
-        converged=jnp.array(False),
-        t_conv=nan,
+        t_fail=t_fail0,
+        stopped=jnp.array(False),
+        t_stop=nan,
+        n_near=jnp.int32(0),
+        strict=StrictGrade(alive=fail0 == Failure.NONE, failure=fail0, t_fail=t_fail0, converged=jnp.array(False), t_conv=nan),
         acc=Accumulators.zeros(dtype),
         n_degen=jnp.int32(0),
         n_pull=jnp.int32(0),
@@ -502,24 +544,38 @@ def initial_carry(p: RolloutParams, model: ControllerModel, rect: RectifierState
     )
 
 
-def summarise(c: FrameCarry, plant: Plant, model: ControllerModel, rho0) -> Summary:
-    """The Summary of a rollout from its last carry (no failure and not converged: NOT_CONVERGED).
+def summarise(c: FrameCarry, plant: Plant, model: ControllerModel, rho0, settings: LoopSettings) -> Summary:
+    """The Summary of a rollout from its last carry: the true final errors graded against the user's tolerance
+    (failures.Outcome), the failure and its phase, and the strict grade.
 
     Args:
       c: the last carry.
       plant: the plant (the final object pose).
       model: the controller's model (the chosen direction).
       rho0: the start distance (m).
+      settings: the settings (the tolerance, the endgame distance).
 
     Returns:
       The rollout's Summary.
     """
-    failure = jnp.where((c.failure == Failure.NONE) & ~c.converged, jnp.int32(Failure.NOT_CONVERGED), c.failure)
+    nan = jnp.array(jnp.nan, c.t_stop.dtype)
     ts = polar_state(plant.object_pose(c.plant), model.delta)
+    ended = c.failure != Failure.NONE
+    within = (ts[0] < settings.pos_tol) & (jnp.abs(ts[2]) < settings.ori_tol)
+    outcome = jnp.where(
+        within, Outcome.CONVERGED, jnp.where(c.stopped & ~ended, Outcome.STOPPED_OUTSIDE_TOLERANCE, Outcome.FAILED)
+    ).astype(jnp.int32)
+    failed = outcome == Outcome.FAILED
+    failure = jnp.where(failed, jnp.where(ended, c.failure, jnp.int32(Failure.NOT_CONVERGED)), jnp.int32(Failure.NONE))
+    phase = jnp.where(failed, jnp.where(ts[0] < settings.endgame, Phase.ENDGAME, Phase.EARLY), Phase.NONE)
+    strict_failure = jnp.where(
+        (c.strict.failure == Failure.NONE) & ~c.strict.converged, jnp.int32(Failure.NOT_CONVERGED), c.strict.failure
+    )
+    converged = outcome == Outcome.CONVERGED
     a = c.acc
     return Summary(
-        converged=c.converged & (failure == Failure.NONE),
-        t_converge=c.t_conv,
+        converged=converged,
+        t_converge=jnp.where(converged & c.stopped, c.t_stop, nan),
         final_pos_err=ts[0],
         final_ori_err=jnp.abs(ts[2]),
         min_push_speed=a.min_speed,
@@ -530,9 +586,18 @@ def summarise(c: FrameCarry, plant: Plant, model: ControllerModel, rho0) -> Summ
         n_affine=a.naff,
         n_pull=a.npull,
         failure=failure,
-        t_failure=c.t_fail,
+        t_failure=jnp.where(failed & ended, c.t_fail, nan),
         delta=model.delta,
         rho0=rho0,
+        outcome=outcome,
+        t_stop=c.t_stop,
+        failure_phase=phase.astype(jnp.int32),
+        ended_by=c.failure,
+        t_viol_21=a.t21,
+        strict_converged=c.strict.converged & (strict_failure == Failure.NONE),
+        t_strict_converge=c.strict.t_conv,
+        strict_failure=strict_failure,
+        t_strict_failure=c.strict.t_fail,
     )
 
 
@@ -582,7 +647,7 @@ def rollout(params: RolloutParams, settings: LoopSettings) -> RolloutOutput:
         step = functools.partial(frame_step, see=see, model=model, plant=plant, p=p, rho0=rho0, settings=settings)
         carry, recs, sig = _scan_frames(step, carry0, keys, settings)
         traj = None if recs is None else Trajectory(**recs._asdict(), target_px=model.target_px)
-        return RolloutOutput(summary=summarise(carry, plant, model, rho0), trajectory=traj, signals=sig)
+        return RolloutOutput(summary=summarise(carry, plant, model, rho0, settings), trajectory=traj, signals=sig)
 
 
 @functools.cache

@@ -157,6 +157,7 @@ class LoopSettings:
     stop_rho: float = paper.STOP_RHO  # units of L: "image" stops when rho_bar < stop_rho ...
     stop_phi: float = math.radians(paper.STOP_PHI_DEG)  # rad ... and |phi_bar| < stop_phi ...
     stop_frames: int = 10  # ... in this many consecutive frames with the vision OK
+    stop_rho_min: float = paper.STOP_RHO_MIN  # units of L: ... or rho_bar < stop_rho_min as long, whatever phi_bar
     pos_tol: float = paper.POS_TOL_M  # m: the user's tolerance on the final position error ...
     ori_tol: float = math.radians(paper.ORI_TOL_DEG)  # rad ... and on the final orientation error
     endgame: float = paper.ENDGAME_M  # m: failures within this distance of the target are "endgame" failures
@@ -191,7 +192,7 @@ class LoopSettings:
                 raise ValueError(f"{name} must be in (0, 1], got {getattr(self, name)!r}")
         if not 0 < self.rho_frac < 1:
             raise ValueError(f"rho_frac must be in (0, 1), got {self.rho_frac!r}")
-        for name in ("dt", "phi_tol", "stop_rho", "stop_phi", "pos_tol", "ori_tol", "endgame", "max_gap"):
+        for name in ("dt", "phi_tol", "stop_rho", "stop_rho_min", "stop_phi", "pos_tol", "ori_tol", "endgame", "max_gap"):
             if not math.isfinite(float(getattr(self, name))):
                 raise ValueError(f"{name} must be finite, got {getattr(self, name)!r}")
             if name != "dt" and not float(getattr(self, name)) > 0:
@@ -309,6 +310,15 @@ class Summary(NamedTuple):
     t_failure: jax.Array  # s (NaN if none)
     delta: jax.Array  # chosen motion direction (rad)
     rho0: jax.Array  # initial distance (m)
+    outcome: jax.Array  # failures.Outcome code: converged, stopped_outside_tolerance, failed
+    t_stop: jax.Array  # s: when the stop rule stopped the robots (NaN if never)
+    failure_phase: jax.Array  # failures.Phase code: none, early, endgame
+    ended_by: jax.Array  # Failure code of the event that ended the rollout early (NONE: the stop or the horizon)
+    t_viol_21: jax.Array  # s: the first frame violating (21) (NaN if none)
+    strict_converged: jax.Array  # the strict grade (the earlier evaluation): converged ...
+    t_strict_converge: jax.Array  # s ... at (NaN if not)
+    strict_failure: jax.Array  # ... or its Failure code (NONE if it converged)
+    t_strict_failure: jax.Array  # s (NaN if none)
 
 
 class FrameRecord(NamedTuple):
@@ -325,6 +335,8 @@ class FrameRecord(NamedTuple):
     valid: jax.Array  # the rollout was still running
     features_px: jax.Array  # (N, 2) the object's features in the image
     marker_px: jax.Array  # (2, 2, 2) the robots' rear and front markers in the image
+    object_vel: jax.Array  # (2,) the object's actual v (m/s, G along d) and omega (rad/s) over the frame (plant)
+    vision_status: jax.Array  # the frame's vision.VisionStatus (int)
 
 
 class Trajectory(NamedTuple):
@@ -341,6 +353,8 @@ class Trajectory(NamedTuple):
     valid: jax.Array
     features_px: jax.Array
     marker_px: jax.Array
+    object_vel: jax.Array
+    vision_status: jax.Array
     target_px: jax.Array  # (N, 2) the object at the target, in the image
 
 

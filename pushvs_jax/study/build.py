@@ -115,6 +115,7 @@ def settings_from_config(cfg: Config, record: bool = True) -> LoopSettings:
         stop_rho=cfg.convergence.stop_rho,
         stop_phi=math.radians(cfg.convergence.stop_phi_deg),
         stop_frames=max(1, round(cfg.convergence.stop_hold_s / camera_dt)),
+        stop_rho_min=cfg.convergence.stop_rho_min,
         pos_tol=cfg.convergence.pos_tol_m,
         ori_tol=math.radians(cfg.convergence.ori_tol_deg),
         endgame=cfg.convergence.endgame_m,

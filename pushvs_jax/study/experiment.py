@@ -21,10 +21,11 @@ import numpy as np
 
 from .._version import __version__
 from ..control import condition_margins, pushing_points
-from ..failures import FAILURE_NAMES
+from ..failures import FAILURE_NAMES, OUTCOME_NAMES, PHASE_NAMES
 from ..geometry import box_corners
 from ..loop import batched_rollout
 from ..sim.plant import get_plant
+from ..vision import VisionStatus
 from .build import camera_from_config, gains_from_config, params_from_config, settings_from_config
 from .config import Config, apply_overrides, config_to_dict
 from .io import write_json_atomic, write_npz_atomic
@@ -51,6 +52,10 @@ __all__ = [
 
 class BackendUnavailable(RuntimeError):
     """The config's plant cannot be loaded in this installation."""
+
+
+# trajectories.npz "vision_status": code -> name (vision.VisionStatus)
+VISION_STATUS_NAMES = [m.name.lower() for m in sorted(VisionStatus, key=int)]
 
 
 def condition_scales(cfg: Config) -> tuple[float, float]:
@@ -124,47 +129,76 @@ def _num(x):
 
 
 def case_table(cfg: Config, summary: dict) -> list[dict]:
+    """One row per case: the outcome as a user grades it (failures.Outcome), the true final errors, the failure
+    and its phase, the strict grade (the earlier evaluation) and the controller's signals (docs/results.md)."""
     rows = []
     for i, c in enumerate(cfg.cases):
+        g = lambda k, i=i: summary[k][i]
         rows.append(
             {
                 "name": c.name,
                 "start": list(c.start),
-                "converged": bool(summary["converged"][i]),
-                "time_to_converge_s": _num(summary["t_converge"][i]),
-                "final_position_error_m": _num(summary["final_pos_err"][i]),
-                "final_orientation_error_deg": _num(math.degrees(summary["final_ori_err"][i])),
-                "failure": FAILURE_NAMES[int(summary["failure"][i])],
-                "failure_time_s": _num(summary["t_failure"][i]),
-                "min_pushing_speed_m_s": _num(summary["min_push_speed"][i]),
-                "max_abs_alpha_bar_deg": _num(math.degrees(summary["max_abs_alpha"][i])),
-                "max_contact_drift_m": _num(summary["max_drift"][i]),
-                "direction_delta_deg": _num(math.degrees(summary["delta"][i])),
-                "violations_21": int(summary["n_viol_21"][i]),
-                "violations_23": int(summary["n_viol_23"][i]),
-                "frames_pulling": int(summary["n_pull"][i]),
-                "frames_affine_only": int(summary["n_affine"][i]),
+                "outcome": OUTCOME_NAMES[int(g("outcome"))],
+                "converged": bool(g("converged")),
+                "t_stop": _num(g("t_stop")),
+                "time_to_converge_s": _num(g("t_converge")),
+                "final_pos_err": _num(g("final_pos_err")),
+                "final_ori_err_deg": _num(math.degrees(g("final_ori_err"))),
+                "final_position_error_m": _num(g("final_pos_err")),
+                "final_orientation_error_deg": _num(math.degrees(g("final_ori_err"))),
+                "failure": FAILURE_NAMES[int(g("failure"))],
+                "failure_time_s": _num(g("t_failure")),
+                "failure_phase": PHASE_NAMES[int(g("failure_phase"))],
+                "ended_by": FAILURE_NAMES[int(g("ended_by"))],
+                "first_violation_21_s": _num(g("t_viol_21")),
+                "strict": {
+                    "converged": bool(g("strict_converged")),
+                    "time_to_converge_s": _num(g("t_strict_converge")),
+                    "failure": FAILURE_NAMES[int(g("strict_failure"))],
+                    "failure_time_s": _num(g("t_strict_failure")),
+                },
+                "min_pushing_speed_m_s": _num(g("min_push_speed")),
+                "max_abs_alpha_bar_deg": _num(math.degrees(g("max_abs_alpha"))),
+                "max_contact_drift_m": _num(g("max_drift")),
+                "direction_delta_deg": _num(math.degrees(g("delta"))),
+                "violations_21": int(g("n_viol_21")),
+                "violations_23": int(g("n_viol_23")),
+                "frames_pulling": int(g("n_pull")),
+                "frames_affine_only": int(g("n_affine")),
             }
         )
     return rows
 
 
+def outcome_text(r: dict) -> str:
+    """A case row's outcome in a few words: "converged (stopped 49.3 s)", "failed: contact_lost at 60.8 s (endgame)"."""
+    at = lambda t: "" if t is None else f" at {t:.1f} s"
+    if r["outcome"] == "converged":
+        return f"converged (stopped {r['t_stop']:.1f} s)" if r["t_stop"] is not None else "converged (at the horizon)"
+    if r["outcome"] == "stopped_outside_tolerance":
+        return f"stopped outside tolerance{at(r['t_stop'])}"
+    return f"failed: {r['failure']}{at(r['failure_time_s'])} ({r['failure_phase']})"
+
+
+def strict_text(r: dict) -> str:
+    s = r["strict"]
+    if s["converged"]:
+        return f"converged {s['time_to_converge_s']:.1f} s"
+    return s["failure"] + ("" if s["failure_time_s"] is None else f" {s['failure_time_s']:.1f} s")
+
+
 def format_table(rows: list[dict]) -> str:
-    hdr = f"{'case':<8} {'start [x, y, theta]':<22} {'outcome':<28} {'t_conv (s)':>10} {'pos err (m)':>11} {'ori err (deg)':>13} {'min v_i (m/s)':>13} {'delta (deg)':>11}"
+    hdr = (
+        f"{'case':<8} {'start [x, y, theta]':<22} {'outcome':<42} {'pos err (m)':>11} {'ori err (deg)':>13} "
+        f"{'strict grade':<24} {'min v_i (m/s)':>13} {'delta (deg)':>11}"
+    )
     lines = [hdr, "-" * len(hdr)]
     for r in rows:
         s = r["start"]
-        outcome = (
-            "converged"
-            if r["converged"]
-            else f"{r['failure']} at {r['failure_time_s']:.1f} s"
-            if r["failure_time_s"] is not None
-            else r["failure"]
-        )
         f = lambda v, fmt: "-" if v is None else format(v, fmt)
         lines.append(
-            f"{r['name']:<8} {f'[{s[0]:g}, {s[1]:g}, {s[2]:g}]':<22} {outcome:<28} {f(r['time_to_converge_s'], '10.1f'):>10} "
-            f"{f(r['final_position_error_m'], '11.3f'):>11} {f(r['final_orientation_error_deg'], '13.3f'):>13} "
+            f"{r['name']:<8} {f'[{s[0]:g}, {s[1]:g}, {s[2]:g}]':<22} {outcome_text(r):<42} "
+            f"{f(r['final_pos_err'], '11.3f'):>11} {f(r['final_ori_err_deg'], '13.3f'):>13} {strict_text(r):<24} "
             f"{f(r['min_pushing_speed_m_s'], '13.4f'):>13} {f(r['direction_delta_deg'], '11.1f'):>11}"
         )
     return "\n".join(lines)
@@ -250,9 +284,13 @@ def reproduce_paper(cfg: Config, out_dir: str | os.PathLike, *, plot: bool = Tru
         "robot_cmd": traj["robot_cmd"],
         "contact": traj["contact"],
         "failure": summary["failure"].astype(np.int32),
+        "outcome": summary["outcome"].astype(np.int32),
+        "strict_failure": summary["strict_failure"].astype(np.int32),
         "valid": traj["valid"],
         "features_px": traj["features_px"],
         "marker_px": traj["marker_px"],
+        "object_vel": traj["object_vel"],
+        "vision_status": traj["vision_status"].astype(np.int32),
         "target_px": traj["target_px"][0],
     }
     if ref is not None:
@@ -265,6 +303,8 @@ def reproduce_paper(cfg: Config, out_dir: str | os.PathLike, *, plot: bool = Tru
         "version": __version__,
         "backend": cfg.run.backend,
         "failure_names": FAILURE_NAMES,
+        "outcome_names": OUTCOME_NAMES,
+        "vision_status_names": VISION_STATUS_NAMES,
         "samples": T,
         "timing": timing,
         "device": str(jax.devices()[0]),

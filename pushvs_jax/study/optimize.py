@@ -48,7 +48,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..control import Gains, condition_margins
-from ..failures import FAILURE_NAMES
+from ..failures import FAILURE_NAMES, OUTCOME_NAMES
 from ..loop import LoopSettings, RolloutParams, batched_rollout, rollout
 from .build import gains_from_config, params_for_rows, params_from_config, settings_from_config
 from .config import Config, ConfigError, config_hash, config_to_dict
@@ -425,9 +425,13 @@ def _outcomes(problem: Problem, gain_sets: list[Gains], n_plot: int):
 def _outcome_stats(s: dict) -> dict:
     conv = s["converged"]
     t = s["t_converge"][conv]
+    t = t[np.isfinite(t)]  # converged at the horizon, the controller never stopped: no time
     codes, counts = np.unique(s["failure"], return_counts=True)
+    classes = np.asarray(s["outcome"]) if "outcome" in s else None
     return {
         "converged_frac": float(conv.mean()),
+        "outcome_fracs": None if classes is None else {n: float(np.mean(classes == i)) for i, n in enumerate(OUTCOME_NAMES)},
+        "strict_converged_frac": float(np.mean(s["strict_converged"])) if "strict_converged" in s else None,
         "mean_t_converge_s": float(t.mean()) if t.size else None,
         "mean_final_pos_err_m": float(np.mean(s["final_pos_err"])),
         "failures": {FAILURE_NAMES[int(c)]: int(k) for c, k in zip(codes, counts, strict=True)},

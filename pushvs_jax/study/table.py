@@ -1,8 +1,11 @@
 """A sweep's results as a labelled table: ``pushvs_jax.load_results(DIR).to_dataframe()`` (docs/results.md).
 
 One row per rollout, in design order; the columns are the swept axes by key (``"object.mu_c"``), ``case``
-(the case's index) and ``case_name``, ``row``, every Summary field, and ``failure_name`` (the failure code's
-name, ``failures.FAILURE_NAMES``).  Units go in ``df.attrs["units"]`` (column -> unit, "" if dimensionless).
+(the case's index) and ``case_name``, ``row``, every Summary field, with the code columns by name
+(``outcome``: "converged" | "stopped_outside_tolerance" | "failed"; ``failure``: "none" unless failed;
+``failure_phase``: "none" | "early" | "endgame"; ``ended_by``, ``strict_failure``: ``CODE_NAMES``) and their
+integer codes beside them (``outcome_code``, ``failure_code``, ...; ``failure_name`` repeats ``failure``), and
+``final_ori_err_deg``.  ``load_results(DIR)`` itself holds the codes, as the chunks store them.  Units go in ``df.attrs["units"]`` (column -> unit, "" if dimensionless).
 """
 
 from __future__ import annotations
@@ -13,10 +16,10 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from ..failures import FAILURE_NAMES
+from ..failures import FAILURE_NAMES, OUTCOME_NAMES, PHASE_NAMES
 from .config import Config
 
-__all__ = ["SUMMARY_UNITS", "axis_unit", "to_dataframe"]
+__all__ = ["CODE_NAMES", "SUMMARY_UNITS", "axis_unit", "to_dataframe"]
 
 # The Summary's fields (loop/settings.py) and their units, as the chunks store them.
 SUMMARY_UNITS = {
@@ -35,6 +38,23 @@ SUMMARY_UNITS = {
     "t_failure": "s",
     "delta": "rad",
     "rho0": "m",
+    "outcome": "code",
+    "t_stop": "s",
+    "failure_phase": "code",
+    "ended_by": "code",
+    "t_viol_21": "s",
+    "strict_converged": "",
+    "t_strict_converge": "s",
+    "strict_failure": "code",
+    "t_strict_failure": "s",
+}
+# The code columns the table gives by name (the integer code as "<column>_code"): column -> code -> name.
+CODE_NAMES = {
+    "outcome": OUTCOME_NAMES,
+    "failure": FAILURE_NAMES,
+    "failure_phase": PHASE_NAMES,
+    "ended_by": FAILURE_NAMES,
+    "strict_failure": FAILURE_NAMES,
 }
 _START_UNITS = {"start.x": "m", "start.y": "m", "start.theta_deg": "deg"}
 
@@ -86,12 +106,22 @@ def to_dataframe(results: Mapping[str, np.ndarray], manifest: Mapping | None = N
             continue
         cols[k] = np.asarray(v)
         units[k] = SUMMARY_UNITS.get(k, "")
+    for col, names in CODE_NAMES.items():
+        if col in cols:
+            cols[f"{col}_code"] = codes = np.asarray(cols[col]).astype(int)
+            cols[col] = np.asarray([names[c] for c in codes], dtype=object)
+            units[f"{col}_code"], units[col] = "code", ""
     if "failure" in cols:
-        cols["failure_name"] = np.asarray([FAILURE_NAMES[int(c)] for c in cols["failure"]], dtype=object)
+        cols["failure_name"] = cols["failure"]  # the name this column had before the codes became names
         units["failure_name"] = ""
+    if "final_ori_err" in cols:
+        cols["final_ori_err_deg"] = np.degrees(np.asarray(cols["final_ori_err"], float))
+        units["final_ori_err_deg"] = "deg"
     df = pd.DataFrame(cols)
     df.attrs["units"] = units
     df.attrs["failure_names"] = dict(enumerate(FAILURE_NAMES))
+    df.attrs["outcome_names"] = dict(enumerate(OUTCOME_NAMES))
+    df.attrs["phase_names"] = dict(enumerate(PHASE_NAMES))
     return df
 
 

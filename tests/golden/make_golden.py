@@ -7,6 +7,9 @@ Three runs, each a command a user types:
   pushvs reproduce-paper                       the paper's three pushes, ideal plant, the whole 120 s horizon
   pushvs reproduce-paper --backend mjx         the same on the MJX plant, the first 2 s (and the ideal reference)
   pushvs run tests/golden/sweep.toml           12 rollouts: gains, friction and noise swept, noisy camera
+and the same three again under the earlier semantics (LEGACY: the true pose stops the robots, pulling is
+terminal), written as legacy_*: tests/golden/legacy/ holds what the code gave before the semantics changed,
+recorded then and never rewritten by --update.
 It enables x64 for its own process only, so call it as a script (the test runs it in a subprocess).
 """
 
@@ -25,9 +28,12 @@ RUNS = {
     "paper_mjx": ["reproduce-paper", "--backend", "mjx", "--no-plots", "--set", "run.horizon_s=2", *F64],
     "sweep": ["run", str(HERE / "sweep.toml"), "--no-plots", "--no-progress"],
 }
+# The earlier semantics, two keys away: the paper's reading of pulling, and the ground-truth stop.
+LEGACY = ["--set", 'convergence.stop="ground_truth"', "--set", 'control.contact_semantics="strict"']
+RUNS |= {f"legacy_{name}": [*args, *LEGACY] for name, args in list(RUNS.items())}
 
 
-def make(out: Path) -> None:
+def make(out: Path, legacy: bool = True) -> None:
     os.environ["JAX_ENABLE_X64"] = "1"
     import numpy as np
 
@@ -37,6 +43,8 @@ def make(out: Path) -> None:
     out.mkdir(parents=True, exist_ok=True)
     work = out / "work"
     for name, args in RUNS.items():
+        if name.startswith("legacy_") and not legacy:
+            continue
         run_dir = work / name
         shutil.rmtree(run_dir, ignore_errors=True)
         rc = main([*args, "--out", str(run_dir)])
@@ -56,7 +64,7 @@ def make(out: Path) -> None:
 
 if __name__ == "__main__":
     if sys.argv[1:] == ["--update"]:
-        make(HERE)
+        make(HERE, legacy=False)
     elif len(sys.argv) == 2 and not sys.argv[1].startswith("-"):
         make(Path(sys.argv[1]))
     else:

@@ -411,6 +411,11 @@ class ConvergenceConfig:
     stop_rho: Pos = _f(P.STOP_RHO, "L", "the controller stops when rho_bar (units of the object size L) < stop_rho ...")
     stop_phi_deg: Pos = _f(P.STOP_PHI_DEG, "deg", "... and |phi_bar| < stop_phi_deg ...")
     stop_hold_s: Pos = _f(P.STOP_HOLD_S, "s", "... in every camera frame (vision OK) for this long")
+    stop_rho_min: Pos = _f(
+        P.STOP_RHO_MIN,
+        "L",
+        "the controller also stops when rho_bar < stop_rho_min for stop_hold_s, whatever phi_bar: at rho = 0 the angle alpha is undefined and the law (18) commands arbitrary turns",
+    )
     pos_tol_m: Pos = _f(P.POS_TOL_M, "m", "the user's tolerance: converged when the true final position error < pos_tol_m ...")
     ori_tol_deg: Pos = _f(P.ORI_TOL_DEG, "deg", "... and the true final orientation error < ori_tol_deg")
     endgame_m: Pos = _f(P.ENDGAME_M, "m", 'a failure within this distance of the target is an "endgame" failure, else "early"')
