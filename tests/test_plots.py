@@ -262,3 +262,70 @@ def test_optimisation_and_sensitivity_figures(tmp_path):
     fig = plot_sensitivity(doc, tmp_path / "figures")
     assert len(fig.axes) == 12  # six maps and their colour bars
     _check_files(fig, tmp_path / "figures", "sensitivity")
+
+
+def _with_outcomes(traj, t_stop=(30.0, np.nan, 45.0)):
+    """The trajectories as written since the outcome classes: the object's actual speeds (the commands slowed by
+    a tenth, so they differ), each case's outcome and stop time."""
+    traj = dict(traj)
+    traj["object_vel"] = 0.9 * np.asarray(traj["cmd"], float)
+    traj["outcome"] = np.array([0, 2, 1])  # converged, failed (contact lost), stopped outside tolerance
+    traj["t_stop"] = np.array(t_stop, float)
+    return traj
+
+
+def test_fig7_plots_the_objects_actual_speeds_beside_the_commands(tmp_path, data):
+    traj, meta = data
+    traj = _with_outcomes(traj)
+    fig = plots.plot_speeds(traj, meta, out_dir=tmp_path)
+    _check_files(fig, tmp_path, "fig7_speeds")
+    for a in (0, 1):
+        actual = {l.get_gid(): l for l in fig.axes[a].get_lines() if (l.get_gid() or "").startswith("actual")}
+        assert set(actual) == {"actual-0", "actual-1", "actual-2"}
+        y = np.asarray(actual["actual-0"].get_ydata(), float)
+        np.testing.assert_allclose(y, traj["object_vel"][0, :, a])
+        cmd = [l for l in fig.axes[a].get_lines() if l.get_label().startswith("case0")][0]
+        assert not np.allclose(np.asarray(cmd.get_ydata(), float), y)  # the commands, drawn apart
+        # the failed case's actual speeds stop with its valid samples
+        y1 = np.asarray(actual["actual-1"].get_ydata(), float)
+        assert np.isnan(y1[len(y1) // 2:]).all()
+    keys = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert "the object's actual (plant)" in keys and "controller stopped" in keys
+
+
+def test_fig7_without_object_vel_draws_the_commands_alone(data):
+    traj, meta = data
+    assert "object_vel" not in traj
+    fig = plots.plot_speeds(traj, meta)
+    assert not [l for ax in fig.axes for l in ax.get_lines() if (l.get_gid() or "").startswith("actual")]
+    assert len([l for l in fig.axes[0].get_lines() if l.get_label().startswith("case")]) == 3
+
+
+def test_stop_times_are_marked_on_the_state_and_speed_figures(data):
+    traj, meta = data
+    traj = _with_outcomes(traj)
+    for fn in (plots.plot_speeds, plots.plot_states):
+        fig = fn(traj, meta)
+        for ax in fig.axes:
+            stops = {l.get_gid(): l.get_xdata()[0] for l in ax.get_lines() if (l.get_gid() or "").startswith("stop")}
+            assert stops == {"stop-0": 30.0, "stop-2": 45.0}  # case1 never stopped (NaN)
+    # from meta too (a run's summary), and nothing without either
+    plain, meta2 = make_traj()
+    meta2 = {**meta2, "t_stop": [np.nan, np.nan, 12.5]}
+    fig = plots.plot_states(plain, meta2)
+    assert [l.get_xdata()[0] for l in fig.axes[0].get_lines() if l.get_gid() == "stop-2"] == [12.5]
+    fig = plots.plot_states(plain, make_traj()[1])
+    assert not [l for l in fig.axes[0].get_lines() if (l.get_gid() or "").startswith("stop")]
+
+
+def test_legends_name_the_outcome_classes(data):
+    traj, meta = data
+    traj = _with_outcomes(traj)
+    labels = [t.get_text() for t in plots.plot_paths(traj, meta).legends[0].get_texts()]
+    assert labels[0].endswith(": converged")
+    assert labels[1].endswith(": contact lost")
+    assert labels[2].endswith(": stopped outside tolerance")  # failure code NONE, yet not converged
+    # an older file (no outcome): the failure code decides, as before
+    plain = {k: v for k, v in traj.items() if k not in ("outcome", "t_stop")}
+    labels = [t.get_text() for t in plots.plot_paths(plain, meta).legends[0].get_texts()]
+    assert labels[2].endswith(": converged")

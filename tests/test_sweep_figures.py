@@ -181,3 +181,124 @@ start = [0.0, -6.0, 0.0]
     assert main(["run", str(f), "--out", str(out), "--no-progress", "--no-plots"]) == 0
     f.write_text(text.replace("horizon_s = 30.0", "horizon_s = 31.0"))
     assert main(["run", str(f), "--out", str(out), "--no-progress"]) == 2
+
+
+# --------------------------------------------------------------------------- figures from synthetic results
+# (no rollout: the outcome classes and final-error maps of every kind, and results of the older format)
+
+from pushvs_jax.study.config import config_from_dict, config_to_dict  # noqa: E402
+from pushvs_jax.study.sweep import Results  # noqa: E402
+from pushvs_jax.viz.classes import CLASS_NAMES, class_fractions, rollout_classes  # noqa: E402
+from pushvs_jax.viz.sweeps import plot_results  # noqa: E402
+
+SYNTHETIC_AXES = {
+    "pose_region": '{"start.x" = {linspace = [-2, 2, 3]}, "start.y" = {linspace = [-8, -6, 2]}, "start.theta_deg" = [-30, 30]}',
+    "camera": '{"camera.eye.z" = [6, 10], "camera.target.y" = [-6, -2, 0], "camera.focal_px" = [800, 1200]}',
+    "friction": '{"object.mu_f" = [0.3, 0.6], "object.mu_c" = [0.2, 0.5, 0.9]}',
+    "gains": '{"gains.k_alpha" = [0.4, 0.8, 1.2], "gains.k_phi" = [0.1, 0.3], "gains.k_rho" = [0.1, 0.2]}',
+    "rectifier": '{"camera.noise_px" = [0.0, 0.2, 0.4], "camera.focal_px" = [800, 1600]}',
+    "noise": '{"camera.noise_px" = [0.0, 0.3, 0.6]}',
+    "auto": '{"gains.k_alpha" = [0.5, 0.8], "object.mu_c" = {uniform = [0.4, 0.9]}}',
+}
+
+
+def synthetic_results(kind, *, legacy=False, seed=0, samples=4):
+    """Results of the shape ``load_results`` gives, drawn at random (every class present), and their config."""
+    cfg = loads_config(f'[sweep]\nfigures = "{kind}"\nsamples = {samples}\naxes = {SYNTHETIC_AXES[kind]}\n')
+    keys, values, case = design(cfg)
+    n = len(case)
+    rng = np.random.default_rng(seed)
+    outcome = rng.choice(3, n, p=[0.5, 0.2, 0.3])
+    phase = np.where(outcome == 2, rng.choice([1, 2], n), 0)
+    failure = np.where(outcome == 2, rng.choice([3, 6, 8], n), 0)
+    pos = np.where(outcome == 0, rng.uniform(0.001, 0.04, n), rng.uniform(0.06, 3.0, n))
+    res = Results(
+        converged=outcome == 0, failure=failure.astype(np.int32), final_pos_err=pos,
+        final_ori_err=np.radians(np.where(outcome == 0, rng.uniform(0.05, 1.5, n), rng.uniform(2.5, 40.0, n))),
+        t_converge=np.where(outcome == 0, 40.0, np.nan), t_failure=np.where(outcome == 2, 20.0, np.nan),
+        delta=rng.uniform(-0.3, 0.3, n), rho0=np.full(n, 6.0), row=np.arange(n), case=case,
+    )  # fmt: skip
+    if not legacy:
+        res.update(
+            outcome=outcome.astype(np.int32), failure_phase=phase.astype(np.int32), t_stop=np.where(outcome < 2, 35.0, np.nan),
+            strict_converged=(outcome == 0) & (rng.uniform(size=n) < 0.7), strict_failure=failure.astype(np.int32),
+        )  # fmt: skip
+    for j, k in enumerate(keys):
+        res[k] = values[:, j]
+    res.manifest = {"axes": keys, "config": config_to_dict(cfg)}
+    return res, config_from_dict(config_to_dict(cfg), "<synthetic>")
+
+
+def _check_class_data(drawn, studies):
+    assert drawn["classes"], "the figures drew class maps"
+    for m in drawn["classes"]:
+        fr = np.asarray(m["fractions"], float)
+        assert fr.shape[-1] == len(CLASS_NAMES)
+        held = np.isfinite(fr).all(axis=-1)
+        assert held.any()
+        np.testing.assert_allclose(fr[held].sum(axis=-1), 1.0, atol=1e-12)
+        assert (fr[held] >= 0).all()
+    res = next(iter(studies.values()))
+    total = np.bincount(rollout_classes(res), minlength=len(CLASS_NAMES))
+    return total
+
+
+@pytest.mark.parametrize("kind", list(SYNTHETIC_AXES))
+def test_every_kind_draws_the_classes_and_the_final_errors(kind, tmp_path):
+    res, cfg = synthetic_results(kind)
+    studies = {None: res}
+    drawn = plot_results(studies, cfg, tmp_path, log=lambda *_: None)
+    _check_class_data(drawn, studies)
+    names = {Path(p).stem for p in drawn["figures"]}
+    main_name = {"auto": "success"}.get(kind, kind)
+    assert main_name in names
+    if kind != "auto":  # auto draws the classes in its own figure, as a row
+        assert f"{kind}_classes" in names or f"{kind}_classes" in {m["figure"] for m in drawn["classes"]}
+    if kind in ("pose_region", "friction", "gains"):
+        assert f"{kind}_errors" in names
+    for p in drawn["figures"]:
+        assert Path(p).stat().st_size > 5_000, p
+    # every row of the table has the rates of each class, which add up, and the strict grade's beside them
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["format"] == "outcome"
+    assert summary["classes"]["converged"] == summary["converged"] == int(res["converged"].sum())
+    assert summary["strict_converged"] == int(res["strict_converged"].sum())
+    for r in summary["rows"]:
+        assert r["success_rate"] + r["stopped_rate"] + r["failed_rate"] == pytest.approx(1.0)
+        assert r["failed_early_rate"] + r["failed_endgame_rate"] == pytest.approx(r["failed_rate"])
+        assert 0.0 <= r["strict_success_rate"] <= 1.0
+    text = (tmp_path / "summary.md").read_text()
+    assert "stopped outside tolerance" in text and "strict grade" in text and " stopped_rate |" in text
+
+
+def test_class_map_fractions_are_each_cells_shares(tmp_path):
+    res, cfg = synthetic_results("friction", samples=5)
+    drawn = plot_results({None: res}, cfg, tmp_path, log=lambda *_: None)
+    m = drawn["classes"][0]  # the first case's panel
+    cls = rollout_classes(res)
+    j, i = 1, 0  # the cell at mu_c = ys[1], mu_f = xs[0]
+    idx = np.flatnonzero((res["case"] == 0) & np.isclose(res["object.mu_f"], m["xs"][i]) & np.isclose(res["object.mu_c"], m["ys"][j]))
+    assert len(idx) == 5
+    np.testing.assert_allclose(m["fractions"][j, i], class_fractions(cls[idx]))
+    # a stopped run is its own class, not a success, even though its failure code is NONE
+    stopped = res["outcome"] == 1
+    assert stopped.any() and (res["failure"][stopped] == 0).all()
+    assert (cls[stopped] == CLASS_NAMES.index("stopped_outside_tolerance")).all()
+
+
+@pytest.mark.parametrize("kind", ["gains", "noise", "pose_region", "auto"])
+def test_results_of_the_older_format_still_plot(kind, tmp_path):
+    res, cfg = synthetic_results(kind, legacy=True)
+    assert "outcome" not in res
+    logged = []
+    drawn = plot_results({None: res}, cfg, tmp_path, log=logged.append)
+    total = _check_class_data(drawn, {None: res})
+    # converged or failed (no phase recorded): the classes the older results can tell
+    assert total[0] == res["converged"].sum() and total[-1] == (~res["converged"]).sum() and total[1:-1].sum() == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["format"] == "legacy" and "strict_converged" not in summary
+    for r in summary["rows"]:
+        assert r["success_rate"] + r["failed_rate"] == pytest.approx(1.0)
+        assert "stopped_rate" not in r and "strict_success_rate" not in r
+    assert "no `outcome` field" in (tmp_path / "summary.md").read_text()
+    assert any("no `outcome` field" in line for line in logged)

@@ -15,7 +15,12 @@ there.
   (C,T,2,2); ``contact`` (C,T,2) bool; ``failure`` (C,) int;
 * optional: ``valid`` (C,T) bool (False samples are not drawn),
   ``features_px`` (C,T,N,2), ``target_px`` (N,2), ``marker_px``
-  (C,T,2,2,2: robot, marker (rear, front), uv).
+  (C,T,2,2,2: robot, marker (rear, front), uv), ``object_vel`` (C,T,2: the
+  object's actual v [m/s] and ω [rad/s] in the plant, drawn beside ``cmd``),
+  ``outcome`` (C,) ``failures.Outcome`` codes (the legends then say
+  converged / stopped outside tolerance / failed and why; without it the
+  failure code alone decides), ``t_stop`` (C,) s, NaN where the controller
+  never stopped (marked on the time series; also read from ``meta``).
 
 ``meta`` keys: ``box_size`` (3,) m, ``case_names``, ``failure_names``
 (``failure_names[code]``; code 0 means success), ``image_size`` (W, H) px,
@@ -44,6 +49,7 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Polygon
 
+from ..failures import Outcome
 from .style import COLOURS, COLUMN_WIDTH_IN, LINE_STYLES, PAPER_RC, box_outline, save, style
 
 __all__ = [
@@ -135,9 +141,28 @@ def _failure_code(traj, c: int) -> int:
         return -1
 
 
+def _outcome_code(traj, c: int) -> int | None:
+    """Case c's ``failures.Outcome`` code; None when the trajectories predate it (no ``outcome``)."""
+    o = traj.get("outcome")
+    if o is None:
+        return None
+    try:
+        return int(np.asarray(o).reshape(-1)[c])
+    except (IndexError, ValueError, TypeError):
+        return None
+
+
 def _outcome(traj, meta, c: int) -> tuple[str, bool]:
-    """(outcome text, failed?) of case c."""
+    """(outcome text, failed?) of case c: its ``outcome`` when recorded (converged, stopped outside tolerance,
+    or failed and why), else its failure code alone (older trajectories)."""
+    oc = _outcome_code(traj, c)
+    if oc == Outcome.CONVERGED:
+        return "converged", False
+    if oc == Outcome.STOPPED_OUTSIDE_TOLERANCE:
+        return "stopped outside tolerance", False
     code = _failure_code(traj, c)
+    if oc is not None and code == 0:
+        return ("failed" if oc == Outcome.FAILED else f"outcome {oc}"), True
     names = list(meta.get("failure_names") or [])
     if code == 0:
         return "converged", False
@@ -445,8 +470,30 @@ def _contact_loss(traj, c: int, T: int) -> list[tuple[int, int]]:
 # --------------------------------------------------------------------------- time series
 
 
-def _time_figure(traj, meta, idx, specs, name, out_dir, overlay=None):
-    """Stacked axes sharing t; specs = [(key, column, scale, ylabel)]."""
+def _stop_time(traj, meta, c: int) -> float | None:
+    """When the controller stopped case c's robots (s): ``traj["t_stop"]`` or ``meta["t_stop"]`` (per case,
+    NaN if it never stopped); None when neither holds it."""
+    for src in (traj, meta):
+        v = src.get("t_stop")
+        if v is None:
+            continue
+        try:
+            t = float(np.asarray(v, dtype=float).reshape(-1)[c])
+        except (IndexError, ValueError, TypeError):
+            return None
+        return t if math.isfinite(t) else None
+    return None
+
+
+_TRUTH_KEY = ("as seen by the controller", "ground truth")
+
+
+def _time_figure(traj, meta, idx, specs, name, out_dir, overlay=None, overlay_key=_TRUTH_KEY, overlay_gid="truth"):
+    """Stacked axes sharing t; specs = [(key, column, scale, ylabel)].
+
+    ``overlay(traj, c, a)``: a second series of case c on axis a (or None), drawn thin and dotted; its gid is
+    ``f"{overlay_gid}-{c}"`` and ``overlay_key`` the key's words for (the thick line, the thin one).  A case's
+    stop time (``_stop_time``), when recorded, is a thin vertical line in its colour (gid ``stop-<c>``)."""
     t = _time(traj)
     n = len(idx)
     wf = _thin_for_many(n)
@@ -457,6 +504,7 @@ def _time_figure(traj, meta, idx, specs, name, out_dir, overlay=None):
     _title(fig, meta)
     handles = []
     t_max = 0.0
+    stopped = False
     for k, c in enumerate(idx):
         colour, ls = _look(k, n)
         failed = _outcome(traj, meta, c)[1]
@@ -486,8 +534,15 @@ def _time_figure(traj, meta, idx, specs, name, out_dir, overlay=None):
                         linestyle=(0, (1.6, 1.2)),
                         linewidth=0.75 * wf,
                         zorder=4,
-                        gid=f"truth-{c}",
+                        gid=f"{overlay_gid}-{c}",
                     )
+        t_stop = _stop_time(traj, meta, c)
+        if t_stop is not None:
+            stopped = True
+            for ax in axes:
+                ax.axvline(
+                    t_stop, color=colour, linestyle=(0, (3.0, 1.0, 1.0, 1.0)), linewidth=0.7 * wf, zorder=2, gid=f"stop-{c}"
+                )
     for a, (key, _, _, ylabel) in enumerate(specs):
         ax = axes[a]
         ax.set_ylabel(ylabel)
@@ -506,9 +561,11 @@ def _time_figure(traj, meta, idx, specs, name, out_dir, overlay=None):
     key = []
     if overlay is not None:
         key = [
-            Line2D([], [], color="0.2", linewidth=1.3, label="as seen by the controller"),
-            Line2D([], [], color="0.2", linewidth=0.75, linestyle=(0, (1.6, 1.2)), label="ground truth"),
+            Line2D([], [], color="0.2", linewidth=1.3, label=overlay_key[0]),
+            Line2D([], [], color="0.2", linewidth=0.75, linestyle=(0, (1.6, 1.2)), label=overlay_key[1]),
         ]
+    if stopped:
+        key.append(Line2D([], [], color="0.2", linewidth=0.7, linestyle=(0, (3.0, 1.0, 1.0, 1.0)), label="controller stopped"))
     _key_legend(axes[0], key)
     if n <= _LEGEND_MAX_CASES:
         _case_legend(fig, handles)
@@ -519,10 +576,19 @@ def _time_figure(traj, meta, idx, specs, name, out_dir, overlay=None):
 def plot_speeds(
     traj: Mapping, meta: Mapping, out_dir=None, name: str = "fig7_speeds", cases: Sequence[int] | None = None
 ) -> Figure:
-    """Fig. 7: the object's commanded linear speed v [m/s] and angular speed ω [rad/s] against time."""
+    """Fig. 7: the object's linear speed v [m/s] and angular speed ω [rad/s] against time: as the law commanded
+    them (thick) and, where the trajectories hold ``object_vel`` (C, T, 2), as the object actually moved in the
+    plant over each frame (thin, dotted).  Older trajectories without it show the commands alone."""
     with style():
         specs = [("cmd", 0, 1.0, "$v$ (m/s)"), ("cmd", 1, 1.0, r"$\omega$ (rad/s)")]
-        return _time_figure(traj, meta, _case_indices(traj, cases), specs, name, out_dir)
+
+        def actual(traj, c, a):
+            vel = _series(traj, "object_vel", c)
+            return None if vel is None else vel[:, a]
+
+        use = actual if traj.get("object_vel") is not None else None
+        key = ("commanded (the law)", "the object's actual (plant)")
+        return _time_figure(traj, meta, _case_indices(traj, cases), specs, name, out_dir, use, key, "actual")
 
 
 def _length_scale(meta) -> float:

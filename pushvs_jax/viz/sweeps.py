@@ -38,16 +38,19 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping
 from pathlib import Path
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from matplotlib import patheffects
-from matplotlib.colors import BoundaryNorm, ListedColormap
+from matplotlib.colors import BoundaryNorm, ListedColormap, LogNorm
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
+from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
 from ..control import Gains, condition_margins
 from ..failures import FAILURE_NAMES, Failure
@@ -57,9 +60,22 @@ from ..study.build import camera_from_config, gains_from_config
 from ..study.config import FIGURE_KINDS, config_from_dict
 from ..study.experiment import condition_scales
 from ..study.sweep import STUDY, load_study
+from .classes import (
+    CLASS_COLOURS,
+    CLASS_LABELS,
+    CLASS_NAMES,
+    LEGACY_NOTE,
+    STOPPED,
+    STOPPED_KEY,
+    class_fractions,
+    class_rates,
+    has_outcome,
+    outcome_keys,
+    rollout_classes,
+)
 from .style import COLOURS, COLUMN_WIDTH_IN, LINE_STYLES, box_outline, save, style
 
-__all__ = ["OUTCOME_COLOURS", "plot_study"]
+__all__ = ["OUTCOME_COLOURS", "plot_results", "plot_study"]
 
 # One colour per failure code (index = code); success is green.
 OUTCOME_COLOURS = [
@@ -76,7 +92,9 @@ OUTCOME_COLOURS = [
     "#44AA99",  # penetration
     "#332288",  # tipped
 ]
-assert len(OUTCOME_COLOURS) == len(Failure)
+assert len(OUTCOME_COLOURS) == len(Failure) == STOPPED_KEY
+# The dominant-outcome maps: the failure codes, then "stopped outside tolerance" (classes.STOPPED_KEY).
+_MAP_COLOURS = [*OUTCOME_COLOURS, CLASS_COLOURS[STOPPED]]
 
 _LABELS = {
     "start.x": r"$x_0$ [m]",
@@ -100,6 +118,8 @@ def _label(key: str) -> str:
 
 
 def _outcome_name(code: int) -> str:
+    if code == STOPPED_KEY:
+        return "stopped outside tolerance"
     return "converged" if code == 0 else FAILURE_NAMES[code].replace("_", " ")
 
 
@@ -138,13 +158,19 @@ def _success(res, idx):
     return float(np.mean(res["converged"][idx]))
 
 
-def _mode_code(res, idx):
-    codes, counts = np.unique(res["failure"][idx], return_counts=True)
+def _mode(keys, idx):
+    codes, counts = np.unique(keys[idx], return_counts=True)
     return float(codes[np.argmax(counts)])
 
 
 def _median_err(res, idx):
     e = np.asarray(res["final_pos_err"][idx], float)
+    e = e[np.isfinite(e)]
+    return float(np.median(e)) if len(e) else np.nan
+
+
+def _median_ori_deg(res, idx):
+    e = np.degrees(np.abs(np.asarray(res["final_ori_err"][idx], float)))
     e = e[np.isfinite(e)]
     return float(np.median(e)) if len(e) else np.nan
 
@@ -193,18 +219,184 @@ def _case_names(res):
 
 
 def _outcome_map(ax, res, xkey, ykey, mask):
+    """The dominant outcome of each cell: the most frequent failure code, converged or stopped outside tolerance."""
     xs, ys, cells = _cells(res, xkey, ykey, mask)
-    codes = _reduce(res, cells, _mode_code)
-    cmap = ListedColormap(OUTCOME_COLOURS)
-    norm = BoundaryNorm(np.arange(len(OUTCOME_COLOURS) + 1) - 0.5, cmap.N)
+    keys = outcome_keys(res)
+    codes = _reduce(res, cells, lambda _res, idx: _mode(keys, idx))
+    cmap = ListedColormap(_MAP_COLOURS)
+    norm = BoundaryNorm(np.arange(len(_MAP_COLOURS) + 1) - 0.5, cmap.N)
     ax.pcolormesh(_edges(xs), _edges(ys), np.ma.masked_invalid(codes), cmap=cmap, norm=norm, edgecolors="white", linewidth=0.3)
     return xs, ys, cells, codes
 
 
 def _outcome_handles(codes_seen):
     seen = sorted({int(c) for c in codes_seen if np.isfinite(c)})
-    handles = [Patch(facecolor=OUTCOME_COLOURS[c], edgecolor="none", label=_outcome_name(c)) for c in seen]
+    handles = [Patch(facecolor=_MAP_COLOURS[c], edgecolor="none", label=_outcome_name(c)) for c in seen]
     return handles
+
+
+# --------------------------------------------------------------------------- outcome classes and final errors
+
+_SUB = 24  # columns a class-map cell is split into (fractions shown to 1/24: exact for 1, 2, 3, 4, 6, 8 rollouts)
+
+
+class _Panel(NamedTuple):
+    """One panel of a companion figure: its grid position, title and rollouts (``mask`` of ``res``)."""
+
+    row: int
+    col: int
+    title: str
+    res: Mapping
+    cls: np.ndarray
+    mask: np.ndarray | None
+
+
+def _class_map(ax, res, cls, xkey, ykey, mask):
+    """Each cell split left to right into the outcome classes, in proportion to their shares of its rollouts.
+
+    Returns (xs, ys, fractions (len(ys), len(xs), len(CLASS_NAMES))), NaN for an empty cell."""
+    xs, ys, cells = _cells(res, xkey, ykey, mask)
+    fr = np.array([[class_fractions(cls[idx]) for idx in row] for row in cells], float)
+    ex, ey = _edges(xs), _edges(ys)
+    centres = (np.arange(_SUB) + 0.5) / _SUB
+    cum = np.cumsum(np.nan_to_num(fr), axis=-1)
+    code = np.minimum(np.sum(cum[..., None, :] <= centres[:, None], axis=-1), len(CLASS_NAMES) - 1).astype(float)
+    code[~np.isfinite(fr[..., 0])] = np.nan
+    sub_x = np.append((ex[:-1, None] + np.diff(ex)[:, None] * np.arange(_SUB) / _SUB).ravel(), ex[-1])
+    cmap = ListedColormap(list(CLASS_COLOURS))
+    norm = BoundaryNorm(np.arange(len(CLASS_COLOURS) + 1) - 0.5, cmap.N)
+    ax.pcolormesh(sub_x, ey, np.ma.masked_invalid(code.reshape(len(ys), -1)), cmap=cmap, norm=norm, linewidth=0)
+    ax.vlines(ex, ey[0], ey[-1], colors="white", linewidth=0.6)
+    ax.hlines(ey, ex[0], ex[-1], colors="white", linewidth=0.6)
+    ax.set_xlim(ex[0], ex[-1])
+    ax.set_ylim(ey[0], ey[-1])
+    return xs, ys, fr
+
+
+def _class_handles(seen, legacy: bool):
+    handles = [Patch(facecolor=CLASS_COLOURS[k], edgecolor="none", label=CLASS_LABELS[k]) for k in sorted(seen)]
+    if legacy:
+        handles.append(Patch(facecolor="none", edgecolor="none", label="(older results: no outcome classes)"))
+    return handles
+
+
+def _log_norm(grids, floor: float) -> LogNorm:
+    """One logarithmic colour scale for every grid of a figure (whole decades, nothing below ``floor``)."""
+    v = np.concatenate([np.asarray(g, float).ravel() for g in grids]) if grids else np.array([])
+    v = v[np.isfinite(v) & (v > 0)]
+    if v.size == 0:
+        return LogNorm(floor, 1.0)
+    lo = max(floor, 10.0 ** math.floor(math.log10(v.min())))
+    hi = max(10.0 ** math.ceil(math.log10(v.max())), 10 * lo)
+    return LogNorm(lo, hi)
+
+
+def _error_colorbar(fig, mesh, axs, label: str, tol: float):
+    """A colour bar for error maps, the user's tolerance marked on it."""
+    cb = fig.colorbar(mesh, ax=axs, label=label, shrink=0.9)
+    if mesh.norm.vmin < tol < mesh.norm.vmax:
+        cb.ax.axhline(tol, color="k", linewidth=1.0)
+        cb.ax.text(1.0, tol, " tol.", transform=cb.ax.get_yaxis_transform(), va="center", ha="left", fontsize=6)
+    return cb
+
+
+def _error_maps(axs_pos, axs_ori, panels, xkey, ykey, cfg):
+    """Median final position and orientation errors per cell, one shared scale per quantity."""
+    grids = []
+    for p in panels:
+        xs, ys, cells = _cells(p.res, xkey, ykey, p.mask)
+        grids.append((xs, ys, _reduce(p.res, cells, _median_err), _reduce(p.res, cells, _median_ori_deg)))
+    norms = (_log_norm([g[2] for g in grids], 1e-4), _log_norm([g[3] for g in grids], 1e-3))
+    meshes = [None, None]
+    for (xs, ys, pos, ori), a_pos, a_ori in zip(grids, axs_pos, axs_ori, strict=True):
+        for q, (ax, grid, norm) in enumerate(((a_pos, pos, norms[0]), (a_ori, ori, norms[1]))):
+            shown = np.ma.masked_invalid(np.clip(grid, norm.vmin, norm.vmax))
+            meshes[q] = ax.pcolormesh(_edges(xs), _edges(ys), shown, cmap="magma_r", norm=norm, edgecolors="white", linewidth=0.3)
+    return meshes
+
+
+def _companions(kind, panels, shape, xkey, ykey, cfg, *, errors=True, equal=False, panel_in=(2.3, 2.2)):
+    """The class map (and, with ``errors``, the final-error maps) of the panels, laid out as the kind's figure.
+
+    Returns ([(figure, name)], [class-map data: {"figure", "title", "x", "y", "xs", "ys", "fractions"}])."""
+    nrows, ncols = shape
+    figs, maps = [], []
+    legacy = any(not has_outcome(p.res) for p in panels)
+    with style():
+        fig = Figure(figsize=(panel_in[0] * ncols + 0.3, panel_in[1] * nrows + 0.7), layout="constrained")
+        axs = fig.subplots(nrows, ncols, squeeze=False, sharex=True, sharey=True)
+        seen = set()
+        for p in panels:
+            xs, ys, fr = _class_map(axs[p.row, p.col], p.res, p.cls, xkey, ykey, p.mask)
+            seen |= {k for k in range(len(CLASS_NAMES)) if np.nan_to_num(fr[..., k]).max() > 0}
+            maps.append(
+                {"figure": f"{kind}_classes", "title": p.title, "x": xkey, "y": ykey, "xs": xs, "ys": ys, "fractions": fr}
+            )
+        _frame(axs, panels, xkey, ykey, equal)
+        handles = _class_handles(seen, legacy)
+        fig.legend(handles=handles, loc="outside lower center", ncols=min(3, len(handles)))
+    figs.append((fig, f"{kind}_classes"))
+    if not errors:
+        return figs, maps
+    with style():
+        fig = Figure(figsize=(panel_in[0] * ncols + 1.1, 2 * panel_in[1] * nrows + 0.3), layout="constrained")
+        axs = fig.subplots(2 * nrows, ncols, squeeze=False, sharex=True, sharey=True)
+        pos_axs, ori_axs = axs[0::2], axs[1::2]
+        m_pos, m_ori = _error_maps(
+            [pos_axs[p.row, p.col] for p in panels], [ori_axs[p.row, p.col] for p in panels], panels, xkey, ykey, cfg
+        )
+        _frame(
+            axs,
+            [p._replace(row=2 * p.row) for p in panels] + [p._replace(row=2 * p.row + 1, title="") for p in panels],
+            xkey,
+            ykey,
+            equal,
+        )
+        tol = cfg.convergence
+        _error_colorbar(fig, m_pos, pos_axs.ravel().tolist(), "median final position error [m]", tol.pos_tol_m)
+        _error_colorbar(fig, m_ori, ori_axs.ravel().tolist(), "median final orientation error [deg]", tol.ori_tol_deg)
+    figs.append((fig, f"{kind}_errors"))
+    return figs, maps
+
+
+def _frame(axs, panels, xkey, ykey, equal):
+    """Titles, axis labels (outer panels only) and limits; grid positions without a panel are hidden."""
+    used = {(p.row, p.col) for p in panels}
+    nrows, ncols = axs.shape
+    for p in panels:
+        ax = axs[p.row, p.col]
+        if p.title:
+            ax.set_title(p.title)
+        if equal:
+            ax.set_aspect("equal")
+    for r in range(nrows):
+        for c in range(ncols):
+            if (r, c) not in used:
+                axs[r, c].set_visible(False)
+                continue
+            if r == nrows - 1 or (r + 1, c) not in used:
+                axs[r, c].set_xlabel(_label(xkey))
+            if c == 0:
+                axs[r, c].set_ylabel(_label(ykey))
+
+
+def _stack(ax, xs, fr, strict=None):
+    """The class fractions against a swept value (stacked, summing to 1), the strict grade's success dashed."""
+    xs, fr = np.asarray(xs, float), np.nan_to_num(np.asarray(fr, float))
+    if len(xs) > 1:
+        ax.stackplot(xs, fr.T, colors=CLASS_COLOURS, linewidth=0)
+        ax.set_xlim(xs[0], xs[-1])
+    else:  # one value: a stacked bar
+        below = np.cumsum(fr, axis=1) - fr
+        for k, colour in enumerate(CLASS_COLOURS):
+            ax.bar(xs, fr[:, k], bottom=below[:, k], color=colour, width=1.0)
+    if strict is not None:
+        ax.plot(xs, strict, color="k", linestyle=(0, (4.0, 1.5)), linewidth=1.0, marker=".", ms=3)
+    ax.set_ylim(0, 1)
+
+
+def _strict_handle():
+    return Line2D([], [], color="k", linestyle=(0, (4.0, 1.5)), linewidth=1.0, label="success, strict grade")
 
 
 # --------------------------------------------------------------------------- kinds
@@ -215,7 +407,7 @@ def _pose_region(studies, cfg):
     _need(first, "start.x", "start.y")
     thetas = _levels(first["start.theta_deg"]) if "start.theta_deg" in first else np.array([np.nan])
     names = list(studies)
-    rows_tab, seen = [], []
+    rows_tab, seen, panels = [], [], []
     radii = _eq25_radii(cfg)
     with style():
         w = 2.3 * len(thetas) + 0.3
@@ -223,6 +415,7 @@ def _pose_region(studies, cfg):
         axs = fig.subplots(len(names), len(thetas), squeeze=False, sharex=True, sharey=True)
         for r, name in enumerate(names):
             res = studies[name]
+            cls = rollout_classes(res)
             for c, th in enumerate(thetas):
                 ax = axs[r, c]
                 mask = np.ones(len(res["converged"]), bool) if np.isnan(th) else np.isclose(res["start.theta_deg"], th)
@@ -240,6 +433,7 @@ def _pose_region(studies, cfg):
                 if name is not None:
                     title = f"{name}: {title}" if title else name
                 ax.set_title(title)
+                panels.append(_Panel(r, c, title, res, cls, mask))
                 if r == len(names) - 1:
                     ax.set_xlabel(_label("start.x"))
                 if c == 0:
@@ -251,7 +445,9 @@ def _pose_region(studies, cfg):
                         "variant": name or "-",
                         "theta0_deg": None if np.isnan(th) else float(th),
                         "rollouts": len(idx),
-                        "success_rate": float(res["converged"][idx].mean()),
+                        **class_rates(res, cls, idx),
+                        "median_final_pos_err_m": _median_err(res, idx),
+                        "median_final_ori_err_deg": _median_ori_deg(res, idx),
                         "dominant_failure": dom,
                         "dominant_share": share,
                     }
@@ -263,7 +459,8 @@ def _pose_region(studies, cfg):
             if rad is not None and np.isfinite(rad)
         ]
         fig.legend(handles=handles, loc="outside lower center", ncols=min(4, len(handles)))
-    return [(fig, "pose_region")], rows_tab
+    more, maps = _companions("pose_region", panels, axs.shape, "start.x", "start.y", cfg, equal=True)
+    return [(fig, "pose_region"), *more], rows_tab, maps
 
 
 def _eq25_radii(cfg):
@@ -301,18 +498,24 @@ def _tilt_deg(eye_z, target_y, cfg):
 
 
 def _camera(studies, cfg):
-    figs, rows_tab = [], []
+    figs, rows_tab, maps = [], [], []
     for name, res in studies.items():
         _need(res, "camera.eye.z", "camera.target.y")
         focals = _levels(res["camera.focal_px"]) if "camera.focal_px" in res else np.array([cfg.camera.focal_px])
+        cls = rollout_classes(res)
+        masks = [np.isclose(res["camera.focal_px"], f) if "camera.focal_px" in res else None for f in focals]
+        ori_norm = _log_norm(
+            [_reduce(res, _cells(res, "camera.eye.z", "camera.target.y", m)[2], _median_ori_deg) for m in masks], 1e-3
+        )
         with style():
-            fig = Figure(figsize=(COLUMN_WIDTH_IN * 0.9 * len(focals) + 0.8, 4.6), layout="constrained")
-            axs = fig.subplots(2, len(focals), squeeze=False, sharex=True, sharey=True)
+            fig = Figure(figsize=(COLUMN_WIDTH_IN * 0.9 * len(focals) + 0.8, 6.8), layout="constrained")
+            axs = fig.subplots(3, len(focals), squeeze=False, sharex=True, sharey=True)
             for c, f in enumerate(focals):
-                mask = np.isclose(res["camera.focal_px"], f) if "camera.focal_px" in res else None
+                mask = masks[c]
                 xs, ys, cells = _cells(res, "camera.eye.z", "camera.target.y", mask)
                 succ = _reduce(res, cells, _success)
                 err = _reduce(res, cells, _median_err)
+                ori = _reduce(res, cells, _median_ori_deg)
                 m0 = axs[0, c].pcolormesh(_edges(xs), _edges(ys), succ, cmap="viridis", vmin=0, vmax=1)
                 m1 = axs[1, c].pcolormesh(
                     _edges(xs),
@@ -322,12 +525,16 @@ def _camera(studies, cfg):
                     vmin=-3,
                     vmax=0.5,
                 )
+                m2 = axs[2, c].pcolormesh(
+                    _edges(xs), _edges(ys), np.ma.masked_invalid(np.clip(ori, ori_norm.vmin, ori_norm.vmax)),
+                    cmap="magma_r", norm=ori_norm,
+                )  # fmt: skip
                 X, Y = np.meshgrid(np.linspace(*_edges(xs)[[0, -1]], 60), np.linspace(*_edges(ys)[[0, -1]], 60))
                 for ax in axs[:, c]:
                     cs = ax.contour(X, Y, _tilt_deg(X, Y, cfg), colors="w", linewidths=0.6, levels=6)
                     ax.clabel(cs, fmt="%g°", fontsize=6)
                 axs[0, c].set_title(f"f = {f:g} px")
-                axs[1, c].set_xlabel(_label("camera.eye.z"))
+                axs[2, c].set_xlabel(_label("camera.eye.z"))
                 idx = np.flatnonzero(np.ones(len(res["converged"]), bool) if mask is None else mask)
                 best = np.unravel_index(np.nanargmax(succ), succ.shape)
                 dom, share = _dominant_failure(res, idx)
@@ -336,27 +543,35 @@ def _camera(studies, cfg):
                         "variant": name or "-",
                         "focal_px": float(f),
                         "rollouts": len(idx),
-                        "success_rate": float(res["converged"][idx].mean()),
+                        **class_rates(res, cls, idx),
                         "median_final_pos_err_m": _median_err(res, idx),
+                        "median_final_ori_err_deg": _median_ori_deg(res, idx),
                         "dominant_failure": dom,
                         "dominant_share": share,
                         "best_cell": f"height {xs[best[1]]:g} m, look-at y {ys[best[0]]:g} m ({succ[best]:.0%})",
                     }
                 )
-            axs[0, 0].set_ylabel(_label("camera.target.y"))
-            axs[1, 0].set_ylabel(_label("camera.target.y"))
-            fig.colorbar(m0, ax=axs[0, :], label="success rate", shrink=0.9)
-            fig.colorbar(m1, ax=axs[1, :], label=r"$\log_{10}$ median final error [m]", shrink=0.9)
-        figs.append((fig, "camera" + (f"_{name}" if name else "")))
-    return figs, rows_tab
+            for r in range(3):
+                axs[r, 0].set_ylabel(_label("camera.target.y"))
+            fig.colorbar(m0, ax=axs[0, :], label="success rate (within tolerance)", shrink=0.9)
+            fig.colorbar(m1, ax=axs[1, :], label=r"$\log_{10}$ median final position error [m]", shrink=0.9)
+            _error_colorbar(fig, m2, axs[2, :].tolist(), "median final orientation error [deg]", cfg.convergence.ori_tol_deg)
+        suffix = f"_{name}" if name else ""
+        figs.append((fig, "camera" + suffix))
+        panels = [_Panel(0, c, f"f = {f:g} px", res, cls, masks[c]) for c, f in enumerate(focals)]
+        more, m = _companions("camera" + suffix, panels, (1, len(focals)), "camera.eye.z", "camera.target.y", cfg, errors=False)
+        figs += more
+        maps += m
+    return figs, rows_tab, maps
 
 
 def _friction(studies, cfg):
-    figs, rows_tab = [], []
+    figs, rows_tab, maps = [], [], []
     for name, res in studies.items():
         _need(res, "object.mu_f", "object.mu_c")
         cases = _case_names(res)
-        seen = []
+        cls = rollout_classes(res)
+        seen, panels = [], []
         with style():
             fig = Figure(figsize=(COLUMN_WIDTH_IN * 0.85 * len(cases) + 0.3, 2.9), layout="constrained")
             axs = fig.subplots(1, len(cases), squeeze=False, sharey=True)[0]
@@ -374,6 +589,7 @@ def _friction(studies, cfg):
                     axs[c].axhline(mu_lim, color="k", lw=0.8, ls="--")
                 axs[c].set_title(cname)
                 axs[c].set_xlabel(_label("object.mu_f"))
+                panels.append(_Panel(0, c, cname, res, cls, mask))
                 for j, mc in enumerate(ys):
                     idx = np.concatenate(cells[j])
                     dom, share = _dominant_failure(res, idx)
@@ -383,8 +599,9 @@ def _friction(studies, cfg):
                             "case": cname,
                             "mu_c": float(mc),
                             "rollouts": len(idx),
-                            "success_rate": float(res["converged"][idx].mean()) if len(idx) else np.nan,
+                            **class_rates(res, cls, idx),
                             "median_final_pos_err_m": _median_err(res, idx),
+                            "median_final_ori_err_deg": _median_ori_deg(res, idx),
                             "dominant_failure": dom,
                             "dominant_share": share,
                         }
@@ -397,8 +614,12 @@ def _friction(studies, cfg):
                 )
             )
             fig.legend(handles=handles, loc="outside lower center", ncols=min(4, len(handles)))
-        figs.append((fig, "friction" + (f"_{name}" if name else "")))
-    return figs, rows_tab
+        suffix = f"_{name}" if name else ""
+        figs.append((fig, "friction" + suffix))
+        more, m = _companions("friction" + suffix, panels, (1, len(cases)), "object.mu_f", "object.mu_c", cfg)
+        figs += more
+        maps += m
+    return figs, rows_tab, maps
 
 
 def _gain_regions(cfg, k_rho, ka, kp, rho0_m):
@@ -423,9 +644,11 @@ def _gain_regions(cfg, k_rho, ka, kp, rho0_m):
 
 
 def _gains(studies, cfg):
-    figs, rows_tab = [], []
+    figs, rows_tab, maps = [], [], []
     for name, res in studies.items():
         _need(res, "gains.k_alpha", "gains.k_phi")
+        cls = rollout_classes(res)
+        panels = []
         krs = _levels(res["gains.k_rho"]) if "gains.k_rho" in res else np.array([cfg.gains.k_rho])
         rho0 = float(np.min(res["rho0"]))
         with style():
@@ -480,13 +703,16 @@ def _gains(studies, cfg):
                 ax.set_xlabel(_label("gains.k_alpha"))
                 ax.set_xlim(_edges(xs)[[0, -1]])
                 ax.set_ylim(_edges(ys)[[0, -1]])
+                panels.append(_Panel(0, c, rf"$k_\rho = {kr:g}$ 1/s", res, cls, mask))
                 idx = np.concatenate([i for row in cells for i in row])
                 rows_tab.append(
                     {
                         "variant": name or "-",
                         "k_rho": float(kr),
                         "cells": int(succ.size),
-                        "success_rate": float(res["converged"][idx].mean()),
+                        **class_rates(res, cls, idx),
+                        "median_final_pos_err_m": _median_err(res, idx),
+                        "median_final_ori_err_deg": _median_ori_deg(res, idx),
                         "cells_ok_empirical": int(ok_emp.sum()),
                         "cells_ok_printed": int((prc > 0).sum()),
                         "cells_ok_corrected": int((coc > 0).sum()),
@@ -515,8 +741,12 @@ def _gains(studies, cfg):
                     Patch(facecolor="w", edgecolor="k", hatch="....", label="corrected fail, map succeeds (conservative)"),
                 ]
             fig.legend(handles=handles, loc="outside lower center", ncols=2)
-        figs.append((fig, "gains" + (f"_{name}" if name else "")))
-    return figs, rows_tab
+        suffix = f"_{name}" if name else ""
+        figs.append((fig, "gains" + suffix))
+        more, m = _companions("gains" + suffix, panels, (1, len(krs)), "gains.k_alpha", "gains.k_phi", cfg, panel_in=(2.6, 2.4))
+        figs += more
+        maps += m
+    return figs, rows_tab, maps
 
 
 def _image_size_px(cfg, focal):
@@ -531,25 +761,82 @@ def _image_size_px(cfg, focal):
     return math.sqrt(area)
 
 
+def _stack_figure(name, stacks, shape, xlabel, legacy: bool):
+    """Class fractions (stacked) against a swept value, one panel per entry of ``stacks``
+    ({"row", "col", "title", "xs", "fractions", "strict"}); returns ((figure, name), class data)."""
+    nrows, ncols = shape
+    with style():
+        fig = Figure(figsize=(1.9 * ncols + 0.3, 1.7 * nrows + 0.7), layout="constrained")
+        axs = fig.subplots(nrows, ncols, squeeze=False, sharex=True, sharey=True)
+        seen = set()
+        used = {(st["row"], st["col"]) for st in stacks}
+        for st in stacks:
+            ax = axs[st["row"], st["col"]]
+            _stack(ax, st["xs"], st["fractions"], st["strict"])
+            seen |= {k for k in range(len(CLASS_NAMES)) if np.nan_to_num(st["fractions"][..., k]).max() > 0}
+            ax.set_title(st["title"])
+        for r in range(nrows):
+            for c in range(ncols):
+                if (r, c) not in used:
+                    axs[r, c].set_visible(False)
+                    continue
+                if r == nrows - 1 or (r + 1, c) not in used:
+                    axs[r, c].set_xlabel(xlabel)
+                if c == 0:
+                    axs[r, c].set_ylabel("share of rollouts")
+        handles = _class_handles(seen, legacy)
+        if any(st["strict"] is not None for st in stacks):
+            handles.append(_strict_handle())
+        fig.legend(handles=handles, loc="outside lower center", ncols=min(3, len(handles)))
+    data = [{"figure": name, "title": st["title"], "x": xlabel, "xs": np.asarray(st["xs"], float),
+             "fractions": np.asarray(st["fractions"], float)} for st in stacks]  # fmt: skip
+    return (fig, name), data
+
+
+def _level_stats(res, cls, idx):
+    """(table rates, class fractions, median final position error, median final orientation error [deg])."""
+    return class_rates(res, cls, idx), class_fractions(cls[idx]), _median_err(res, idx), _median_ori_deg(res, idx)
+
+
+def _error_axes(ax_pos, ax_ori, cfg):
+    """Logarithmic error axes (ticks at 1, 2, 5 per decade, plain numbers), the user's tolerance dotted."""
+    ax_pos.set_ylabel("median final\nposition error [m]")
+    ax_ori.set_ylabel("median final\norientation error [deg]")
+    for ax, tol in ((ax_pos, cfg.convergence.pos_tol_m), (ax_ori, cfg.convergence.ori_tol_deg)):
+        ax.set_yscale("log")
+        ax.yaxis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.yaxis.set_minor_formatter(NullFormatter())
+        ax.axhline(tol, color="0.45", linewidth=0.7, linestyle=(0, (1.0, 1.5)), zorder=1)
+
+
+def _tolerance_handle():
+    return Line2D([], [], color="0.45", linewidth=0.7, linestyle=(0, (1.0, 1.5)), label="the user's tolerance")
+
+
+def _strict_line_handle():
+    return Line2D([], [], color="0.2", linewidth=0.6, marker="x", ms=2.5, label="thin, ×: success, strict grade")
+
+
 def _rectifier(studies, cfg):
     first = next(iter(studies.values()))
     _need(first, "camera.noise_px")
-    rows_tab = []
+    rows_tab, stacks = [], []
     with style():
-        fig = Figure(figsize=(2 * COLUMN_WIDTH_IN, 2.6), layout="constrained")
-        ax0, ax1 = fig.subplots(1, 2)
+        fig = Figure(figsize=(3 * COLUMN_WIDTH_IN * 0.75, 2.6), layout="constrained")
+        ax0, ax1, ax2 = fig.subplots(1, 3)
         handles = []
         for v, (name, res) in enumerate(studies.items()):
+            cls = rollout_classes(res)
             focals = _levels(res["camera.focal_px"]) if "camera.focal_px" in res else np.array([cfg.camera.focal_px])
             for s, f in enumerate(focals):
                 size = _image_size_px(cfg, f)
                 mask = np.isclose(res["camera.focal_px"], f) if "camera.focal_px" in res else np.ones(len(res["converged"]), bool)
                 sig = _levels(res["camera.noise_px"][mask])
-                rate, err = [], []
+                stats = []
                 for sg in sig:
                     idx = np.flatnonzero(mask & np.isclose(res["camera.noise_px"], sg))
-                    rate.append(res["converged"][idx].mean())
-                    err.append(_median_err(res, idx))
+                    stats.append(_level_stats(res, cls, idx))
                     dom, share = _dominant_failure(res, idx)
                     rows_tab.append(
                         {
@@ -557,8 +844,9 @@ def _rectifier(studies, cfg):
                             "image_size_px": round(size, 1),
                             "noise_px": float(sg),
                             "rollouts": len(idx),
-                            "success_rate": float(rate[-1]),
-                            "median_final_pos_err_m": err[-1],
+                            **stats[-1][0],
+                            "median_final_pos_err_m": stats[-1][2],
+                            "median_final_ori_err_deg": stats[-1][3],
                             "dominant_failure": dom,
                             "dominant_share": share,
                         }
@@ -570,36 +858,50 @@ def _rectifier(studies, cfg):
                     "marker": ".",
                     "ms": 3,
                 }
-                ax0.plot(sig, rate, **kw)
-                ax1.plot(sig, err, **kw)
-                handles.append(Line2D([], [], label=f"{name or cfg.rectifier.mode}, object {size:.0f} px", **kw))
+                strict = [st[0].get("strict_success_rate", np.nan) for st in stats] if "strict_converged" in res else None
+                ax0.plot(sig, [st[0]["success_rate"] for st in stats], **kw)
+                if strict is not None:
+                    ax0.plot(sig, strict, **{**kw, "lw": 0.6, "marker": "x", "ms": 2.5})
+                ax1.plot(sig, [st[2] for st in stats], **kw)
+                ax2.plot(sig, [st[3] for st in stats], **kw)
+                label = f"{name or cfg.rectifier.mode}, object {size:.0f} px"
+                handles.append(Line2D([], [], label=label, **kw))
+                stacks.append({"row": v, "col": s, "title": label, "xs": sig, "fractions": np.array([st[1] for st in stats]),
+                               "strict": strict})  # fmt: skip
         ax0.set_ylim(-0.03, 1.03)
-        ax0.set_ylabel("success rate")
-        ax1.set_yscale("log")
-        ax1.set_ylabel("median final error [m]")
-        for ax in (ax0, ax1):
+        ax0.set_ylabel("success rate (within tolerance)")
+        _error_axes(ax1, ax2, cfg)
+        for ax in (ax0, ax1, ax2):
             ax.set_xlabel(_label("camera.noise_px"))
+        handles += [_tolerance_handle()] + ([_strict_line_handle()] if any(st["strict"] is not None for st in stacks) else [])
         fig.legend(handles=handles, loc="outside right upper", fontsize=6)
-    return [(fig, "rectifier")], rows_tab
+    shape = (max(st["row"] for st in stacks) + 1, max(st["col"] for st in stacks) + 1)
+    legacy = any(not has_outcome(r) for r in studies.values())
+    classes, maps = _stack_figure("rectifier_classes", stacks, shape, _label("camera.noise_px"), legacy)
+    return [(fig, "rectifier"), classes], rows_tab, maps
 
 
 def _noise(studies, cfg):
-    figs, rows_tab = [], []
+    figs, rows_tab, maps = [], [], []
     for name, res in studies.items():
         _need(res, "camera.noise_px")
         cases = _case_names(res)
+        cls = rollout_classes(res)
+        stacks = []
         with style():
-            fig = Figure(figsize=(2 * COLUMN_WIDTH_IN, 2.5), layout="constrained")
-            ax0, ax1 = fig.subplots(1, 2)
+            fig = Figure(figsize=(3 * COLUMN_WIDTH_IN * 0.75, 2.5), layout="constrained")
+            ax0, ax1, ax2 = fig.subplots(1, 3)
             for c, cname in enumerate(cases):
                 mask = res["case"] == c
                 sig = _levels(res["camera.noise_px"][mask])
-                rate, lo, hi, med, q1, q3 = [], [], [], [], [], []
+                rate, lo, hi, med, q1, q3, ori, fr, strict = ([] for _ in range(9))
                 for sg in sig:
                     idx = np.flatnonzero(mask & np.isclose(res["camera.noise_px"], sg))
+                    rates, frac, _, o = _level_stats(res, cls, idx)
                     k, n = int(res["converged"][idx].sum()), len(idx)
                     a, b = _wilson(k, n)
-                    rate.append(k / n), lo.append(a), hi.append(b)
+                    rate.append(k / n), lo.append(a), hi.append(b), ori.append(o), fr.append(frac)
+                    strict.append(rates.get("strict_success_rate", np.nan))
                     e = np.asarray(res["final_pos_err"][idx], float)
                     e = e[np.isfinite(e)]
                     med.append(np.median(e) if len(e) else np.nan)
@@ -612,55 +914,101 @@ def _noise(studies, cfg):
                             "case": cname,
                             "noise_px": float(sg),
                             "rollouts": n,
-                            "success_rate": k / n,
+                            **rates,
                             "ci95": f"[{a:.2f}, {b:.2f}]",
                             "median_final_pos_err_m": med[-1],
+                            "median_final_ori_err_deg": o,
                             "dominant_failure": dom,
                             "dominant_share": share,
                         }
                     )
-                col = COLOURS[c % len(COLOURS)]
-                ax0.plot(sig, rate, color=col, ls=LINE_STYLES[c % len(LINE_STYLES)], lw=1.0, label=cname)
+                col, ls = COLOURS[c % len(COLOURS)], LINE_STYLES[c % len(LINE_STYLES)]
+                has_strict = "strict_converged" in res
+                ax0.plot(sig, rate, color=col, ls=ls, lw=1.0, label=cname)
                 ax0.fill_between(sig, lo, hi, color=col, alpha=0.15, lw=0)
-                ax1.plot(sig, med, color=col, ls=LINE_STYLES[c % len(LINE_STYLES)], lw=1.0, label=cname)
+                if has_strict:
+                    ax0.plot(sig, strict, color=col, ls=ls, lw=0.6, marker="x", ms=2.5)
+                ax1.plot(sig, med, color=col, ls=ls, lw=1.0, label=cname)
                 ax1.fill_between(sig, q1, q3, color=col, alpha=0.15, lw=0)
+                ax2.plot(sig, ori, color=col, ls=ls, lw=1.0, label=cname)
+                stacks.append({"row": 0, "col": c, "title": cname, "xs": sig, "fractions": np.array(fr),
+                               "strict": strict if has_strict else None})  # fmt: skip
             ax0.set_ylim(-0.03, 1.03)
             ax0.set_ylabel("success rate (95 % CI)")
-            ax1.set_yscale("log")
-            ax1.set_ylabel("final error [m] (median, quartiles)")
-            for ax in (ax0, ax1):
+            _error_axes(ax1, ax2, cfg)
+            ax1.set_ylabel("final position error [m]\n(median, quartiles)")
+            for ax in (ax0, ax1, ax2):
                 ax.set_xlabel(_label("camera.noise_px"))
-            ax0.legend(loc="lower left")
-        figs.append((fig, "noise" + (f"_{name}" if name else "")))
-    return figs, rows_tab
+            extra = [_tolerance_handle()] + ([_strict_line_handle()] if "strict_converged" in res else [])
+            ax0.legend(handles=[*ax0.get_legend_handles_labels()[0], *extra], loc="lower left")
+        suffix = f"_{name}" if name else ""
+        figs.append((fig, "noise" + suffix))
+        classes, m = _stack_figure(
+            "noise_classes" + suffix, stacks, (1, len(cases)), _label("camera.noise_px"), not has_outcome(res)
+        )
+        figs.append(classes)
+        maps += m
+    return figs, rows_tab, maps
+
+
+def _auto_levels(x):
+    """(group of each rollout, the groups' x positions, whether binned): a distribution axis of more than
+    12 values in 10 quantile bins, else its values."""
+    lv = _levels(x)
+    if len(lv) > 12:
+        edges = np.quantile(x, np.linspace(0, 1, 11))
+        b = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, 9)
+        return b, np.array([(edges[i] + edges[i + 1]) / 2 for i in range(10)]), True
+    return np.searchsorted(lv, x), lv, False
 
 
 def _auto(studies, cfg):
-    figs, rows_tab = [], []
+    figs, rows_tab, maps = [], [], []
     for name, res in studies.items():
         keys = list(res.manifest["axes"]) or ["case"]
+        cls = rollout_classes(res)
+        has_strict = "strict_converged" in res
+        stacks = []
         with style():
-            fig = Figure(figsize=(COLUMN_WIDTH_IN * 0.8 * len(keys) + 0.3, 2.3), layout="constrained")
-            axs = fig.subplots(1, len(keys), squeeze=False, sharey=True)[0]
-            for ax, key in zip(axs, keys, strict=False):
+            fig = Figure(figsize=(COLUMN_WIDTH_IN * 0.8 * len(keys) + 0.5, 5.8), layout="constrained")
+            axs = fig.subplots(4, len(keys), squeeze=False, sharex="col", sharey="row")
+            for c, key in enumerate(keys):
                 x = np.asarray(res[key], float)
-                lv = _levels(x)
-                if len(lv) > 12:  # a distribution axis: bin it
-                    edges = np.quantile(x, np.linspace(0, 1, 11))
-                    b = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, 9)
-                    centres = [(edges[i] + edges[i + 1]) / 2 for i in range(10)]
-                    rate = [res["converged"][b == i].mean() if np.any(b == i) else np.nan for i in range(10)]
-                    ax.plot(centres, rate, "o-", color=COLOURS[0], lw=1.0, ms=3)
-                else:
-                    rate = [res["converged"][np.isclose(x, v)].mean() for v in lv]
-                    ax.plot(lv, rate, "o-", color=COLOURS[0], lw=1.0, ms=3)
-                    for v, r in zip(lv, rate, strict=False):
-                        rows_tab.append({"variant": name or "-", "axis": key, "value": float(v), "success_rate": float(r)})
-                ax.set_xlabel(_label(key))
-                ax.set_ylim(-0.03, 1.03)
-            axs[0].set_ylabel("success rate")
-        figs.append((fig, "success" + (f"_{name}" if name else "")))
-    return figs, rows_tab
+                group, pos, binned = _auto_levels(x)
+                stats = [_level_stats(res, cls, np.flatnonzero(group == g)) for g in range(len(pos))]
+                rate = [st[0]["success_rate"] for st in stats]
+                strict = [st[0].get("strict_success_rate", np.nan) for st in stats] if has_strict else None
+                axs[0, c].plot(pos, rate, "o-", color=COLOURS[0], lw=1.0, ms=3)
+                if strict is not None:
+                    axs[0, c].plot(pos, strict, color="k", ls=(0, (4.0, 1.5)), lw=0.9, marker="x", ms=2.5)
+                _stack(axs[1, c], pos, np.array([st[1] for st in stats]))
+                axs[2, c].plot(pos, [st[2] for st in stats], "o-", color=COLOURS[1], lw=1.0, ms=3)
+                axs[3, c].plot(pos, [st[3] for st in stats], "o-", color=COLOURS[1], lw=1.0, ms=3)
+                stacks.append({"row": 1, "col": c, "title": key, "xs": pos, "fractions": np.array([st[1] for st in stats]),
+                               "strict": strict})  # fmt: skip
+                if not binned:
+                    for v, st in zip(pos, stats, strict=True):
+                        rows_tab.append({"variant": name or "-", "axis": key, "value": float(v), "rollouts": int(np.sum(np.isclose(x, v))),
+                                         **st[0], "median_final_pos_err_m": st[2], "median_final_ori_err_deg": st[3]})  # fmt: skip
+                axs[3, c].set_xlabel(_label(key))
+                axs[0, c].set_ylim(-0.03, 1.03)
+            axs[0, 0].set_ylabel("success rate")
+            axs[1, 0].set_ylabel("share of rollouts")
+            _error_axes(axs[2, 0], axs[3, 0], cfg)
+            for c in range(1, len(keys)):
+                for r, tol in ((2, cfg.convergence.pos_tol_m), (3, cfg.convergence.ori_tol_deg)):
+                    axs[r, c].axhline(tol, color="0.45", linewidth=0.7, linestyle=(0, (1.0, 1.5)), zorder=1)
+            handles = [Line2D([], [], color=COLOURS[0], marker="o", ms=3, lw=1.0, label="success (within tolerance)")]
+            handles += [_strict_handle()] if has_strict else []
+            handles += _class_handles({k for st in stacks for k in range(len(CLASS_NAMES)) if st["fractions"][:, k].max() > 0},
+                                      not has_outcome(res))  # fmt: skip
+            handles.append(_tolerance_handle())
+            fig.legend(handles=handles, loc="outside lower center", ncols=min(3, len(handles)))
+        suffix = f"_{name}" if name else ""
+        figs.append((fig, "success" + suffix))
+        maps += [{"figure": "success" + suffix, "title": st["title"], "x": st["title"], "xs": st["xs"],
+                  "fractions": st["fractions"]} for st in stacks]  # fmt: skip
+    return figs, rows_tab, maps
 
 
 _KINDS = {
@@ -700,8 +1048,71 @@ def _json_safe(v):
     return v
 
 
+def _headline(kind: str, studies) -> tuple[str, dict]:
+    """The summary's first lines (the classes' shares of all rollouts, the strict grade's success) and its counts."""
+    every = list(studies.values())
+    n = sum(len(r["converged"]) for r in every)
+    counts = np.sum([np.bincount(rollout_classes(r), minlength=len(CLASS_NAMES)) for r in every], axis=0)
+    ok = sum(int(np.sum(r["converged"])) for r in every)
+    pct = lambda k: f"{k / max(n, 1):.1%}"
+    doc: dict = {"rollouts": n, "converged": ok, "classes": dict(zip(CLASS_NAMES, map(int, counts), strict=True))}
+    if not all(has_outcome(r) for r in every):
+        doc["format"] = "legacy"
+        return f"# {kind}: {n} rollouts, {pct(ok)} converged\n\nNote: {LEGACY_NOTE}.\n\n", doc
+    doc["format"] = "outcome"
+    head = (
+        f"# {kind}: {n} rollouts: {pct(counts[0])} converged, {pct(counts[1])} stopped outside tolerance, "
+        f"{pct(counts[2] + counts[3] + counts[4])} failed ({pct(counts[2])} early, {pct(counts[3])} in the endgame)\n\n"
+    )
+    if all("strict_converged" in r for r in every):
+        doc["strict_converged"] = strict = sum(int(np.sum(r["strict_converged"])) for r in every)
+        head += f"The strict grade (the earlier evaluation) counts {pct(strict)} converged.\n\n"
+    return head, doc
+
+
+_RATES_NOTE = (
+    "Rates per row: success = converged (the true final pose within convergence.pos_tol_m and ori_tol_deg); "
+    "stopped = the controller stopped itself outside that tolerance; failed = every other end, early or in the "
+    "endgame (within convergence.endgame_m of the target); strict = success as the earlier, strict evaluation "
+    "graded it. Final errors are medians over all the row's rollouts.\n\n"
+)
+
+
+def plot_results(studies: dict, cfg, fig_dir, kind: str | None = None, log=print, source: str = "") -> dict:
+    """Draw the figures and summary table of loaded results ({variant: Results}, as ``load_study`` gives).
+
+    Results without the outcome classes (written by older versions) are drawn from ``converged`` and
+    ``failure`` alone, and the summary says so.  Returns {"figures": [paths], "rows": [...], "kind", "dir",
+    "classes": [class data per panel: {"figure", "title", "xs", ("ys",) "fractions"}]}; the fractions sum to 1
+    over the classes in each cell or level that holds rollouts (NaN where none does).
+    """
+    kind = kind or cfg.sweep.figures
+    if kind not in _KINDS:
+        raise ValueError(f"unknown figure kind {kind!r} (known: {', '.join(_KINDS)})")
+    figs, rows, maps = _KINDS[kind](studies, cfg)
+    fig_dir = Path(fig_dir)
+    paths = []
+    for fig, name in figs:
+        paths += save(fig, fig_dir, name)
+    rows = [{k: _json_safe(v) for k, v in r.items()} for r in rows]
+    head, doc = _headline(kind, studies)
+    made = f"Made by `pushvs plot {source}` from the saved results.\n\n" if source else ""
+    (fig_dir / "summary.md").write_text(head + made + _RATES_NOTE + _markdown(rows))
+    (fig_dir / "summary.json").write_text(json.dumps({"kind": kind, **doc, "rows": rows}, indent=2))
+    table = _markdown(rows).rstrip().splitlines()
+    if len(table) > 32:  # the whole table is in summary.md
+        table = [*table[:32], f"... {len(table) - 32} more rows in {fig_dir / 'summary.md'}"]
+    log("\n".join(table))
+    if doc["format"] == "legacy":
+        log(f"note: {LEGACY_NOTE}")
+    log(
+        f"figures: {', '.join(sorted({str(Path(p).with_suffix('')) for p in paths}))} (.png, .pdf); table: {fig_dir / 'summary.md'}"
+    )
+    return {"figures": paths, "rows": rows, "kind": kind, "dir": str(fig_dir), "classes": maps}
+
+
 def plot_study(out_dir, fig_dir=None, kind: str | None = None, log=print) -> dict:
-    """Redraw the figures and summary table of a saved sweep; returns {"figures": [paths], "rows": [...], ...}.
+    """Redraw the figures and summary table of a saved sweep; returns ``plot_results``'s dict.
 
     kind: override the run's ``sweep.figures``.  Raises FileNotFoundError /
     ValueError (from ``load_results``) for a directory without a finished run,
@@ -719,24 +1130,6 @@ def plot_study(out_dir, fig_dir=None, kind: str | None = None, log=print) -> dic
     if kind not in _KINDS:
         raise ValueError(f"unknown figure kind {kind!r} (known: {', '.join(_KINDS)})")
     try:
-        figs, rows = _KINDS[kind](studies, cfg)
+        return plot_results(studies, cfg, Path(fig_dir) if fig_dir is not None else out / "figures", kind, log, str(out))
     except _Need as e:
         raise ValueError(f"{out}: figures {kind!r} {e}") from None
-    fig_dir = Path(fig_dir) if fig_dir is not None else out / "figures"
-    paths = []
-    for fig, name in figs:
-        paths += save(fig, fig_dir, name)
-    rows = [{k: _json_safe(v) for k, v in r.items()} for r in rows]
-    n = sum(len(r["converged"]) for r in studies.values())
-    ok = sum(int(r["converged"].sum()) for r in studies.values())
-    head = f"# {kind}: {n} rollouts, {ok / max(n, 1):.1%} converged\n\nMade by `pushvs plot {out}` from the saved results.\n\n"
-    (fig_dir / "summary.md").write_text(head + _markdown(rows))
-    (fig_dir / "summary.json").write_text(json.dumps({"kind": kind, "rollouts": n, "converged": ok, "rows": rows}, indent=2))
-    table = _markdown(rows).rstrip().splitlines()
-    if len(table) > 32:  # the whole table is in summary.md
-        table = [*table[:32], f"... {len(table) - 32} more rows in {fig_dir / 'summary.md'}"]
-    log("\n".join(table))
-    log(
-        f"figures: {', '.join(sorted({str(Path(p).with_suffix('')) for p in paths}))} (.png, .pdf); table: {fig_dir / 'summary.md'}"
-    )
-    return {"figures": paths, "rows": rows, "kind": kind, "dir": str(fig_dir)}
