@@ -15,7 +15,7 @@ import sys
 import numpy as np
 
 from ._version import __version__
-from .failures import FAILURE_NAMES
+from .failures import FAILURE_NAMES, Outcome
 from .runtime import INTERRUPT_EXIT, STALL_EXIT, Stalled, call_with_limit, exit_now, jaxlib_lapack_deadlock, wait_for_writes
 from .study.config import FIGURE_KINDS, ConfigError, full_size, load_config, variant_configs
 from .study.experiment import BackendUnavailable, reproduce_paper, require_backend
@@ -83,9 +83,17 @@ def _summary_lines(name, res) -> list[str]:
             f"  peak device memory {peak / 2**30:.2f} GiB ({peak / res.manifest['chunk']:.0f} bytes per rollout of a "
             f"{res.manifest['chunk']}-rollout chunk; summaries only, no trajectories)"
         )
-    codes, counts = np.unique(res["failure"], return_counts=True)
+    from .viz.classes import CLASS_LABELS, has_outcome, rollout_classes  # numpy only, no matplotlib
+
+    for label, k in zip(CLASS_LABELS, np.bincount(rollout_classes(res), minlength=len(CLASS_LABELS)), strict=True):
+        if k:
+            lines.append(f"  {label:<28} {k:>8} ({k / n * 100:.1f} %)")
+    failed = np.asarray(res["outcome"]) == Outcome.FAILED if has_outcome(res) else np.asarray(res["failure"]) != 0
+    codes, counts = np.unique(np.asarray(res["failure"])[failed], return_counts=True)
     for c, k in zip(codes, counts, strict=True):
-        lines.append(f"  {FAILURE_NAMES[int(c)]:<28} {k:>8} ({k / n * 100:.1f} %)")
+        lines.append(f"    {FAILURE_NAMES[int(c)]:<26} {k:>8} ({k / n * 100:.1f} %)")
+    if "strict_converged" in res:
+        lines.append(f"  strict grade (the earlier evaluation): {np.mean(res['strict_converged']) * 100:.1f} % converged")
     return lines
 
 

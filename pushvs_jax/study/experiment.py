@@ -285,6 +285,7 @@ def reproduce_paper(cfg: Config, out_dir: str | os.PathLike, *, plot: bool = Tru
         "contact": traj["contact"],
         "failure": summary["failure"].astype(np.int32),
         "outcome": summary["outcome"].astype(np.int32),
+        "t_stop": summary["t_stop"],
         "strict_failure": summary["strict_failure"].astype(np.int32),
         "valid": traj["valid"],
         "features_px": traj["features_px"],

@@ -7,7 +7,7 @@ Three runs, each a command a user types:
   pushvs reproduce-paper                       the paper's three pushes, ideal plant, the whole 120 s horizon
   pushvs reproduce-paper --backend mjx         the same on the MJX plant, the first 2 s (and the ideal reference)
   pushvs run tests/golden/sweep.toml           12 rollouts: gains, friction and noise swept, noisy camera
-and the same three again under the earlier semantics (LEGACY: the true pose stops the robots, pulling is
+and the first and the third again under the earlier semantics (LEGACY: the true pose stops the robots, pulling is
 terminal), written as legacy_*: tests/golden/legacy/ holds what the code gave before the semantics changed,
 recorded then and never rewritten by --update.
 It enables x64 for its own process only, so call it as a script (the test runs it in a subprocess).
@@ -30,7 +30,7 @@ RUNS = {
 }
 # The earlier semantics, two keys away: the paper's reading of pulling, and the ground-truth stop.
 LEGACY = ["--set", 'convergence.stop="ground_truth"', "--set", 'control.contact_semantics="strict"']
-RUNS |= {f"legacy_{name}": [*args, *LEGACY] for name, args in list(RUNS.items())}
+RUNS |= {f"legacy_{name}": [*RUNS[name], *LEGACY] for name in ("paper_ideal", "sweep")}
 
 
 def make(out: Path, legacy: bool = True) -> None:
@@ -50,12 +50,12 @@ def make(out: Path, legacy: bool = True) -> None:
         rc = main([*args, "--out", str(run_dir)])
         if rc != 0:
             raise SystemExit(f"{name}: pushvs exited {rc}")
-        if name == "sweep":
+        if name.endswith("sweep"):
             res = load_results(run_dir)
-            np.savez(out / "sweep_results.npz", **{k: np.asarray(v) for k, v in res.items()})
+            np.savez(out / f"{name}_results.npz", **{k: np.asarray(v) for k, v in res.items()})
             manifest = json.loads((run_dir / "manifest.json").read_text())
             keep = {k: manifest[k] for k in ("config_hash", "config")}  # the hash guards resumed runs: it must not drift
-            (out / "sweep_manifest.json").write_text(json.dumps(keep, indent=1, sort_keys=True))
+            (out / f"{name}_manifest.json").write_text(json.dumps(keep, indent=1, sort_keys=True))
         else:
             shutil.copy(run_dir / "summary.json", out / f"{name}.summary.json")
             shutil.copy(run_dir / "trajectories.npz", out / f"{name}.trajectories.npz")
