@@ -450,3 +450,207 @@ def test_tips_when_pushed_high_with_high_floor_friction(sim):
     assert np.all(tr["finite"]) and tr["tipped"][-1], np.max(tr["tilt"])
     tr, _ = row(sim, "tip_low")
     assert np.all(tr["finite"]) and not np.any(tr["tipped"]) and np.max(tr["tilt"]) < 0.01
+
+
+# ----------------------------------------------------------------------------
+# the floor support: MJX's corners or a distributed pressure
+# ----------------------------------------------------------------------------
+
+GRID = 6  # points per side of the distributed support in these tests (the default is 8)
+UNIFORM_C = 0.3456  # m: mean distance of a uniform 1.0 x 0.8 rectangle from its centre (numerical integral)
+
+
+def test_support_option_is_checked():
+    assert P.support() == P.CORNERS == P.Support("corners", P.DEFAULT_SUPPORT_GRID)
+    assert P.support("distributed", 5) == P.Support("distributed", 5)
+    with pytest.raises(ValueError, match="unknown support"):
+        P.support("grid")
+    with pytest.raises(ValueError, match=">= 2"):
+        P.support("distributed", 1)
+
+
+@pytest.fixture(scope="module")
+def supports(plant):
+    """One robot pushing the rear face at x = +0.25 m (the other parked), 0.2 m/s, 1.5 s, on each support;
+    per control step the box's pose and tilt and the support points' positions and loads."""
+    _, mx = plant
+    out = {}
+    r = motion_r(0.0, (-0.25, 0.25))
+    for kind in ("corners", "distributed"):
+        sup = P.support(kind, GRID)
+
+        def run(sup=sup):
+            q = P.initial_qpos(mx, jnp.zeros(3), 0.0, r)
+            a = P.LAYOUT.robot_qpos[0]
+            q = q.at[a:a + 3].set(jnp.array(FAR[0]))
+            d = P.data_at(mx, q)
+            speed = jnp.stack([jnp.zeros(T), jnp.asarray(ramp(V, (np.arange(T) + 1) * DT_CTRL))], 1)
+
+            def ctrl(d, s):
+                d, info = P.step(mx, d, s, jnp.zeros(2), NSUB, sup=sup)
+                pts = P.support_points(mx, d, sup)
+                mjx_sup = P.floor_support(mx, d)  # MJX's corner contacts, whatever the support
+                return d, dict(pose=P.object_pose(d), tilt=P.box_tilt(d), pos=pts.pos, n=pts.normal_force,
+                               active=pts.active, finite=info.finite, corner_pos=mjx_sup.pos, corner_n=mjx_sup.normal_force)
+
+            return jax.lax.scan(ctrl, d, speed)[1]
+
+        out[kind] = jax.device_get(jax.jit(run)())
+    return out
+
+
+def test_distributed_support_carries_the_box_flat_on_every_point(supports):
+    """The distributed support is GRID x GRID points at the cell centres of the bottom face, every one
+    loaded, together the box's weight (the load of MJX's corner contacts), their centre of pressure that
+    of the corners (within 3 cm of G: the push's load shift), and the box stays flat."""
+    tr = supports["distributed"]
+    assert np.all(tr["finite"])
+    k = 0
+    n = tr["n"][k]
+    assert n.shape == (GRID * GRID,) and np.all(tr["active"][k]) and np.all(n > 0)
+    np.testing.assert_allclose(n.sum(), 10.0 * 9.81, rtol=0.02)
+    pos = tr["pos"][k]
+    assert np.max(np.abs(pos[:, 2])) < 1e-3  # on the floor
+    pose = tr["pose"][k]
+    c, s_ = math.cos(pose[2]), math.sin(pose[2])
+    rel = (pos[:, :2] - pose[:2]) @ np.array([[c, -s_], [s_, c]])  # body frame
+    # the mesh's cell centres: GRID distinct x and y values, half a cell from the edges
+    cells = (np.arange(GRID) + 0.5) / GRID * 2 - 1
+    np.testing.assert_allclose(np.sort(rel[:, 0]), np.repeat(cells * A, GRID), atol=2e-4)
+    np.testing.assert_allclose(np.sort(rel[:, 1]), np.repeat(cells * B, GRID), atol=2e-4)
+    cop = (n[:, None] * rel).sum(0) / n.sum()
+    cn = tr["corner_n"][k]
+    ccop = (cn[:, None] * ((tr["corner_pos"][k][:, :2] - pose[:2]) @ np.array([[c, -s_], [s_, c]]))).sum(0) / cn.sum()
+    np.testing.assert_allclose(cop, ccop, atol=1e-4)
+    np.testing.assert_allclose(n.sum(), cn.sum(), rtol=1e-5)
+    assert np.all(np.abs(cop) < 0.03)
+    # throughout the push: every point loaded, the box flat
+    assert np.all(tr["active"]) and np.max(tr["tilt"]) < 0.01
+
+
+def turn_rate(tr, k0=30, k1=50):
+    """Turn per metre the centre travelled, between control steps k0 and k1."""
+    pose = tr["pose"]
+    return (pose[k1, 2] - pose[k0, 2]) / np.hypot(*(pose[k1, :2] - pose[k0, :2]))
+
+
+def test_distributed_support_turns_like_its_limit_surface(supports, plant):
+    """An offset push (x = +0.25 m on the rear face, sticking) on each support, against the limit surface
+    of that support (sticking contact: w / v = r_x / (c^2 + r_y^2), c the support's mean distance from its
+    centre of pressure) and against Coulomb friction summed over the same support points:
+
+      corners:     c = 0.64 m, MJX about 1.65 x the ellipsoid (the corners' limit surface is flat in the
+                   moment direction; test_off_centre_push_turns_like_the_limit_surface);
+      distributed: c = 0.34 m (about a uniform rectangle's), MJX within 15 % of the points' Coulomb model
+                   (measured 1.06 x), above the ellipsoid but closer to it than the corners' (1.36 x against
+                   1.65 x), and it turns the box at least 1.3 x faster than the corners (measured 1.67 x:
+                   a distributed support resists turning less).  With the friction left at the corners the
+                   Coulomb and the 1.3 x checks fail."""
+    _, mx = plant
+    x = 0.25
+    ratios = {}
+    rates = {}
+    for kind in ("corners", "distributed"):
+        tr = supports[kind]
+        rate = turn_rate(tr)
+        k0 = 30
+        th = tr["pose"][k0, 2]
+        R = np.array([[np.cos(th), -np.sin(th)], [np.sin(th), np.cos(th)]])
+        pts = (tr["pos"][k0, :, :2] - tr["pose"][k0, :2]) @ R
+        n = tr["n"][k0]
+        cop = (n[:, None] * pts).sum(0) / n.sum()
+        c = (n * np.linalg.norm(pts - cop, axis=1)).sum() / n.sum()
+        ellipsoid = (x - cop[0]) / (c**2 + (-B - cop[1]) ** 2)
+        u = R.T @ np.array([0.0, V])
+        vx, vy, w = quasi_static_point_support(pts, n, 0.5, np.array([x, -B]), u, eps=float(P.friction_eps(mx)))
+        exact = w / math.hypot(vx, vy)
+        assert abs(rate / exact - 1) < 0.15, (kind, rate, exact, ellipsoid)
+        ratios[kind] = rate / ellipsoid
+        rates[kind] = rate
+        if kind == "distributed":
+            assert abs(c - UNIFORM_C) < 0.01, c  # GRID^2 cell centres: close to the continuous rectangle's
+    assert 1.3 < ratios["corners"] < 2.0, ratios
+    assert 1.0 < ratios["distributed"] < ratios["corners"], ratios
+    assert rates["distributed"] > 1.3 * rates["corners"], rates
+
+
+# ----------------------------------------------------------------------------
+# the adapter: a robot that backs off ("regain") or may not ("strict")
+# ----------------------------------------------------------------------------
+
+BACK_FRAMES = (6, 4, 14)  # camera frames pushing, the left robot backing off, the left robot catching up
+
+
+def backoff_commands(n_back=BACK_FRAMES[1]):
+    """(frames, 2) robot speeds: both push at 0.1 m/s; the left robot is commanded -0.1 m/s for n_back frames
+    (the adapter's 0.5 m/s^2 ramp: it brakes, then backs off) while the right one pushes on alone; then the
+    left robot drives at 0.2 m/s to catch up."""
+    a, _, c = BACK_FRAMES
+    left = np.concatenate([np.full(a, 0.1), np.full(n_back, -0.1), np.full(c, 0.2)])
+    right = np.full(a + n_back + c, 0.1)
+    return np.stack([left, right], 1)
+
+
+def adapter_run(semantics, speeds):
+    """The MJX adapter's plant (the paper's box and friction, a symmetric push along the rear face's normal)
+    driven frame by frame through ``speeds`` (B, frames, 2), no turn: per frame touching (2,), the failure
+    code and the left robot's tip distance behind its face."""
+    from pushvs_jax.control.contacts import pushing_points as pp_of
+    from pushvs_jax.loop.settings import LoopSettings, RolloutParams
+    from pushvs_jax.sim import mjx_adapter
+
+    settings = LoopSettings.paper(backend="mjx", contact_semantics=semantics)
+    p = jax.tree.map(lambda a: a[0], RolloutParams.paper(starts=[(0.0, 0.0, 0.0)]))
+    pp = pp_of(box_polygon(A, B), 0.0, p.mu_c, width_fraction=settings.offset_fraction)
+    plant = mjx_adapter.make_plant(p, settings, jnp.zeros(3, jnp.float32), jnp.float32(0.0), pp, None)
+
+    def one(sp):
+        def frame(s, v):
+            s, touching, code = plant.step(s, v, jnp.zeros(2, v.dtype))
+            rp, pose = plant.robot_poses(s), plant.object_pose(s)
+            tip = rp[0, :2] + settings.robot_radius * jnp.stack([-jnp.sin(rp[0, 2]), jnp.cos(rp[0, 2])])
+            c, s_ = jnp.cos(pose[2]), jnp.sin(pose[2])
+            tip_y = -s_ * (tip[0] - pose[0]) + c * (tip[1] - pose[1])  # body-frame y of the left robot's tip
+            behind = -B - tip_y
+            return s, (touching, code, behind)
+
+        return jax.lax.scan(frame, plant.state0, sp)[1]
+
+    return settings, jax.device_get(jax.jit(jax.vmap(one))(jnp.asarray(speeds, jnp.float32)))
+
+
+def test_regain_a_robot_backs_off_separates_and_pushes_again():
+    """"regain": the left robot commanded backwards for 4 frames separates from its face (a few cm, less
+    than max_gap) and, driven forward again, touches it again: no failure in any frame.  Commanded
+    backwards for 12 frames it ends farther than max_gap (0.1 m) behind its face: contact lost, in the
+    frame it passes max_gap and not before."""
+    from pushvs_jax.failures import Failure
+
+    settings, (touching, code, behind) = adapter_run("regain", np.stack([backoff_commands(4), backoff_commands(12)[:24]]))
+    left = touching[0, :, 0]
+    apart = np.flatnonzero(~left)
+    assert apart.size >= 3, left  # it separated ...
+    assert 0.01 < np.max(behind[0]) < settings.max_gap, np.max(behind[0])
+    assert np.all(left[apart[-1] + 1:]) and left[-1], left  # ... and touches its face again
+    assert np.all(code[0] == Failure.NONE), code[0]
+    lost = np.flatnonzero(code[1] != Failure.NONE)
+    assert lost.size and code[1][lost[0]] == Failure.CONTACT_LOST, code[1]
+    assert behind[1][lost[0]] > settings.max_gap and np.all(behind[1][: lost[0]] <= settings.max_gap), behind[1]
+
+
+def test_strict_loses_contact_where_regain_does_not():
+    """"strict" (today's semantics): the same back-off (left robot out of contact for longer than the grace
+    time, pull_grace frames) is a lost contact."""
+    from pushvs_jax.failures import Failure
+
+    settings, (touching, code, _) = adapter_run("strict", backoff_commands(4)[None])
+    off = ~np.all(touching[0], axis=1)
+    lost = np.flatnonzero(code[0] != Failure.NONE)
+    assert lost.size and code[0][lost[0]] == Failure.CONTACT_LOST
+    # the first frame with more than pull_grace consecutive frames out of contact
+    run_len = 0
+    for k, o in enumerate(off):
+        run_len = run_len + 1 if o else 0
+        if run_len > settings.pull_grace:
+            break
+    assert lost[0] == k, (lost, off)

@@ -6,10 +6,20 @@ this is the batched model), the box and the robots are put at their contacts,
 and each camera frame runs ``n_physics_steps`` physics steps under the held
 commands.  The robots' speed limit is the configured one capped at
 ``settings.mjx_speed_cap`` (quasi-static pushing: inertia stays negligible).
+The floor friction acts where ``settings.mjx_support`` says (``mjx_plant.Support``:
+"corners", MJX's corner contacts, or "distributed", ``settings.mjx_support_grid``
+points per side of the bottom face).
 
 Failures from the physics, checked at every camera frame:
-contact lost (a robot's bumper more than ``CONTACT_GAP`` from the box for
-longer than the grace time),
+contact lost, by ``settings.contact_semantics``: "strict" (the paper's
+reading: the loop never sends a negative speed), a robot's bumper more than
+``CONTACT_GAP`` from the box for longer than the grace time; "regain" (the
+loop sends signed speeds: a robot asked to pull drives back and separates,
+and pushes again when it drives forward onto its face), a contact that cannot
+be regained: the bumper's tip slid off its face (beyond the face's ends), or
+farther than ``settings.max_gap`` behind it, or separated (more than
+``CONTACT_GAP`` from the box) for more than ``settings.max_gap_frames``
+consecutive camera frames;
 sliding (the box's lateral speed over its forward speed beyond
 ``SLIDE_RATIO`` while it moves, for longer than the same grace time: a
 start-up transient is no failure), penetration beyond ``PENETRATION_TOL``,
@@ -72,6 +82,10 @@ def make_plant(p, settings, start, delta, pp_true, faces) -> Plant:
 
     c0 = contact_body(data0)
     half = 0.5 * p.box[:2]
+    # Each robot's face, from its start contact: the body axis it is most "out" along, and the side.
+    on_x = jnp.abs(c0[:, 0]) / half[0] >= jnp.abs(c0[:, 1]) / half[1]
+    normal_axis = jnp.where(on_x, 0, 1)
+    side = jnp.sign(jnp.take_along_axis(c0, normal_axis[:, None], axis=1)[:, 0])
 
     def gaps(data):
         """Distance of each bumper tip from the box outline (2-D, body frame; < 0 inside)."""
@@ -79,29 +93,48 @@ def make_plant(p, settings, start, delta, pp_true, faces) -> Plant:
         outside = jnp.sqrt(jnp.sum(jnp.maximum(q, 0.0) ** 2, axis=1))
         return outside + jnp.minimum(jnp.max(q, axis=1), 0.0)
 
+    def face_coords(data):
+        """Per robot: the tip's distance behind its face along the face's outward normal (m, > 0 separated),
+        and how far beyond the face's nearer end it is along the face (m, > 0 slid off)."""
+        tip = contact_body(data)
+        normal = jnp.take_along_axis(tip, normal_axis[:, None], axis=1)[:, 0]
+        along = jnp.take_along_axis(tip, (1 - normal_axis)[:, None], axis=1)[:, 0]
+        return side * normal - half[normal_axis], jnp.abs(along) - half[1 - normal_axis]
+
     grace = settings.pull_grace
+    regain = settings.contact_semantics == "regain"
+    max_gap, max_gap_frames = settings.max_gap, settings.max_gap_frames
+    # LoopSettings.mjx_support / mjx_support_grid (config object.support / object.support_grid); read with a
+    # default so that settings made before those fields existed keep the corners.
+    sup = M.support(getattr(settings, "mjx_support", "corners"), getattr(settings, "mjx_support_grid", M.DEFAULT_SUPPORT_GRID))
 
     def step(state: MjxState, speed, turn):
-        data, info = M.step(model, state.data, speed, turn, n_phys, max_accel=MAX_ACCEL)
+        data, info = M.step(model, state.data, speed, turn, n_phys, max_accel=MAX_ACCEL, sup=sup)
         ci = M.contact_info(model, data, delta)
         touching = gaps(data) < CONTACT_GAP
         n_off = jnp.where(jnp.all(touching), 0, state.n_off + 1)
+        n_sep = jnp.where(touching, 0, state.n_sep + 1)
         sliding = (ci.box_forward > SLIDE_MIN_SPEED) & (jnp.abs(ci.box_slip) > SLIDE_RATIO)
         n_slide = jnp.where(sliding, state.n_slide + 1, 0)
+        if regain:
+            behind, beyond = face_coords(data)
+            lost = jnp.any(beyond > 0) | jnp.any(behind > max_gap) | jnp.any(n_sep > max_gap_frames)
+        else:
+            lost = n_off > grace
         code = first_failure(
             {
                 Failure.NUMERICAL: ~info.finite,
                 Failure.TIPPED: M.tipped(data),
                 Failure.PENETRATION: jnp.max(info.max_penetration) > PENETRATION_TOL,
                 Failure.SLIDING: n_slide > grace,
-                Failure.CONTACT_LOST: n_off > grace,
+                Failure.CONTACT_LOST: lost,
             },
             priority=MJX_PRIORITY,
         )
-        return MjxState(data, n_off, n_slide), touching, code
+        return MjxState(data, n_off, n_slide, n_sep), touching, code
 
     return Plant(
-        state0=MjxState(data0, jnp.int32(0), jnp.int32(0)),
+        state0=MjxState(data0, jnp.int32(0), jnp.int32(0), jnp.zeros((2,), jnp.int32)),
         step=step,
         object_pose=lambda s: M.object_pose(s.data),
         robot_poses=lambda s: M.robot_poses(s.data),

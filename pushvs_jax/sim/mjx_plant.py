@@ -23,7 +23,8 @@ API
 ``step(model, data, speed, turn, n_substeps)``  -> (data, StepInfo); ``physics_step`` is one substep
 readouts: ``object_pose``, ``robot_poses``, ``robot_velocities``, ``contact_info``,
 ``floor_support``, ``box_tilt``, ``tipped``, ``is_finite``; ``floor_friction``,
-``friction_eps``, ``mu_floor``.  ``MjxState`` (data, n_off, n_slide) is what the loop carries (``mjx_adapter``).
+``friction_eps``, ``mu_floor``; ``support_points`` (where the floor friction acts: ``Support``).
+``MjxState`` (data, n_off, n_slide, n_sep) is what the loop carries (``mjx_adapter``).
 
 The floor's Coulomb friction is applied here (``floor_friction``), at MJX's own
 plane-box support points with MJX's normal forces: MuJoCo's frictional contacts
@@ -70,18 +71,22 @@ else:
 
 
 __all__ = [
+    "CORNERS",
     "LAYOUT",
+    "SUPPORTS",
     "XML_PATH",
     "ContactInfo",
     "FloorSupport",
     "Layout",
     "MjxState",
     "StepInfo",
+    "Support",
     "box_tilt",
     "bumper_index",
     "contact_info",
     "contacts",
     "data_at",
+    "distributed_support",
     "floor_friction",
     "floor_support",
     "friction_eps",
@@ -99,6 +104,8 @@ __all__ = [
     "robot_poses",
     "robot_velocities",
     "step",
+    "support",
+    "support_points",
     "tipped",
     "with_params",
 ]
@@ -111,6 +118,8 @@ TIP_THRESHOLD = float(np.deg2rad(10.0))  # rad: box tilt beyond which it counts 
 INIT_SINK = 1.33e-5  # m: the box starts at its rest penetration of the floor (XML solref/solimp; any mass)
 ELLIPTIC_FLOOR_MU = 1e-3  # MuJoCo friction of the (support-only) floor pair when cone="elliptic"
 CONTACT_DIST = 1e-4  # m: a bumper within this distance of the box (or penetrating) is in contact
+SUPPORTS = ("corners", "distributed")  # where the floor's friction acts (``Support``)
+DEFAULT_SUPPORT_GRID = 8  # points per side of the "distributed" support
 
 
 @dataclasses.dataclass(frozen=True)
@@ -357,8 +366,9 @@ class MjxState(NamedTuple):
     """What the closed loop carries for this plant (``sim.mjx_adapter``): the physics data and the failure timers."""
 
     data: mjx.Data
-    n_off: jax.Array  # consecutive camera frames with a bumper out of contact
+    n_off: jax.Array  # consecutive camera frames with a bumper out of contact ("strict")
     n_slide: jax.Array  # consecutive camera frames with the box sliding sideways
+    n_sep: jax.Array  # (2,) consecutive camera frames each robot has been separated from its face ("regain")
 
 
 def _nose(model: mjx.Model):
@@ -586,6 +596,70 @@ def floor_support(model: mjx.Model, data: mjx.Data) -> FloorSupport:
     return FloorSupport(c.pos[k], jnp.where(active, fn, 0.0), active)
 
 
+class Support(NamedTuple):
+    """Where the floor's Coulomb friction acts on the box (static: a Python value, not traced).
+
+    kind  "corners": at MJX's plane-box contacts (the 4 corners) with MJX's normal forces (the default);
+          "distributed": at the centres of a grid x grid mesh of the box's bottom face, under a linear
+          pressure with the corners' total load and centre of pressure (uniform for a box at rest on a
+          level floor: the paper's and the limit surface's support).  MJX's 4 corner contacts still
+          carry the weight; only the friction is spread (docs/mjx_plant.md, "The support").
+    grid  points per side of the distributed mesh (>= 2; unused by "corners")
+    """
+
+    kind: str = "corners"
+    grid: int = DEFAULT_SUPPORT_GRID
+
+
+def support(kind: str = "corners", grid: int = DEFAULT_SUPPORT_GRID) -> Support:
+    """A checked ``Support`` (ValueError for an unknown kind or a grid below 2)."""
+    if kind not in SUPPORTS:
+        raise ValueError(f"unknown support {kind!r}; choose one of {list(SUPPORTS)}")
+    if int(grid) < 2:
+        raise ValueError(f"support grid must be >= 2 points per side, got {grid!r}")
+    return Support(str(kind), int(grid))
+
+
+CORNERS = Support()
+
+
+def distributed_support(model: mjx.Model, data: mjx.Data, grid: int = DEFAULT_SUPPORT_GRID) -> FloorSupport:
+    """The box's bottom face as grid x grid support points under a linear pressure.
+
+    Points: the centres of a grid x grid mesh of the bottom face (box frame, world positions).
+    Loads: N / K (1 + alpha x_k + beta y_k), with N the total normal force of MJX's corner contacts
+    and (alpha, beta) chosen so that the loads' centre of pressure is the corners' (x_k, y_k the
+    points' body coordinates; K = grid^2); negative loads (a centre of pressure near an edge, as when
+    tipping) are cut to 0 and the rest rescaled to N.
+    """
+    L = LAYOUT
+    corners = floor_support(model, data)
+    half = model.geom_size[L.box_geom]
+    centre = data.geom_xpos[L.box_geom]
+    R = data.geom_xmat[L.box_geom]
+    u = (jnp.arange(grid, dtype=half.dtype) + 0.5) / grid * 2.0 - 1.0
+    gx, gy = jnp.meshgrid(u * half[0], u * half[1], indexing="ij")
+    gx, gy = gx.reshape(-1), gy.reshape(-1)
+    body = jnp.stack([gx, gy, jnp.full_like(gx, -half[2])], 1)
+    pos = centre + body @ R.T
+    n_tot = jnp.sum(corners.normal_force)
+    rel = (corners.pos - centre) @ R  # world -> body
+    cop = corners.normal_force @ rel[:, :2] / jnp.maximum(n_tot, 1e-12)
+    w = 1.0 + cop[0] * gx / jnp.mean(gx * gx) + cop[1] * gy / jnp.mean(gy * gy)
+    w = jnp.maximum(w, 0.0)
+    load = n_tot * w / jnp.maximum(jnp.sum(w), 1e-12)
+    return FloorSupport(pos, load, load > 0)
+
+
+def support_points(model: mjx.Model, data: mjx.Data, sup: Support = CORNERS) -> FloorSupport:
+    """The points where the floor's friction acts, and their normal loads (``Support``)."""
+    if sup.kind == "corners":
+        return floor_support(model, data)
+    if sup.kind == "distributed":
+        return distributed_support(model, data, sup.grid)
+    raise ValueError(f"unknown support {sup.kind!r}; choose one of {list(SUPPORTS)}")
+
+
 def mu_floor(model: mjx.Model):
     """The box-floor Coulomb coefficient (stored in the box geom's friction[0])."""
     return model.geom_friction[LAYOUT.box_geom, 0]
@@ -597,15 +671,16 @@ def friction_eps(model: mjx.Model):
     return FRICTION_EPS_FACTOR * mu_floor(model) * g * model.opt.timestep
 
 
-def floor_friction(model: mjx.Model, data: mjx.Data):
+def floor_friction(model: mjx.Model, data: mjx.Data, sup: Support = CORNERS):
     """(6,) force and torque on the box (world frame, at its centre of mass) from Coulomb floor friction.
 
-    At each of MJX's support points, friction -mu_f N_i v_i / sqrt(|v_i|^2 + eps^2), with v_i the
-    horizontal velocity of the box's material point there and N_i MJX's normal force from the
-    latest solve.  eps = FRICTION_EPS_FACTOR mu_f g dt keeps explicit Euler stable for the yaw mode
-    (whose friction rate is 3 mu_f g / eps for any rectangle on its 4 corners).
+    At each support point (``support_points``: by default MJX's corner contacts), friction
+    -mu_f N_i v_i / sqrt(|v_i|^2 + eps^2), with v_i the horizontal velocity of the box's material
+    point there and N_i its normal load from the latest solve.  eps = FRICTION_EPS_FACTOR mu_f g dt
+    keeps explicit Euler stable for the yaw mode (whose friction rate is 3 mu_f g / eps for any
+    rectangle on its 4 corners, and about mu_f g / eps on a uniform distributed support).
     """
-    sup = floor_support(model, data)
+    pts = support_points(model, data, sup)
     mu = mu_floor(model)
     eps = friction_eps(model)
     com = data.xipos[LAYOUT.box_body]
@@ -616,7 +691,7 @@ def floor_friction(model: mjx.Model, data: mjx.Data):
         f = -mu * n * v / jnp.sqrt(v @ v + eps * eps)
         return f, jnp.cross(p - com, f)
 
-    f, tq = jax.vmap(one)(sup.pos, sup.normal_force)
+    f, tq = jax.vmap(one)(pts.pos, pts.normal_force)
     return jnp.concatenate([jnp.sum(f, 0), jnp.sum(tq, 0)])
 
 
@@ -671,16 +746,16 @@ def _ctrl(model, data, speed, turn, max_accel):
     return ctrl
 
 
-def physics_step(model: mjx.Model, data: mjx.Data, speed, turn, max_accel=None) -> mjx.Data:
-    """One physics step: robot commands to motor targets, floor friction, ``mjx.step``."""
+def physics_step(model: mjx.Model, data: mjx.Data, speed, turn, max_accel=None, sup: Support = CORNERS) -> mjx.Data:
+    """One physics step: robot commands to motor targets, floor friction (at ``sup``), ``mjx.step``."""
     data = data.replace(
         ctrl=_ctrl(model, data, speed, turn, max_accel),
-        xfrc_applied=data.xfrc_applied.at[LAYOUT.box_body].set(floor_friction(model, data)),
+        xfrc_applied=data.xfrc_applied.at[LAYOUT.box_body].set(floor_friction(model, data, sup)),
     )
     return mjx.step(model, data)
 
 
-def step(model: mjx.Model, data: mjx.Data, speed, turn, n_substeps: int, max_accel=DEFAULT_MAX_ACCEL):
+def step(model: mjx.Model, data: mjx.Data, speed, turn, n_substeps: int, max_accel=DEFAULT_MAX_ACCEL, sup: Support = CORNERS):
     """Apply robot commands speed (2,) m/s and turn (2,) rad/s for n_substeps physics steps.
 
     Both speeds are scaled by one factor into the model's limits (``limits``;
@@ -691,7 +766,9 @@ def step(model: mjx.Model, data: mjx.Data, speed, turn, n_substeps: int, max_acc
     and the pushed box sees a smooth acceleration.  Each substep turns the
     targets into the motors' world velocity targets along the robot's heading
     (with the servo-lag lead of ``_ctrl``), so the servo drives the lateral
-    velocity to zero.  Returns (data, StepInfo).
+    velocity to zero.  Speeds may be negative (a robot backing away from
+    its face).  ``sup``: where the floor friction acts (``Support``; the
+    corners by default).  Returns (data, StepInfo).
     """
     speed = jnp.asarray(speed, data.qpos.dtype)
     turn = jnp.asarray(turn, data.qpos.dtype)
@@ -710,7 +787,7 @@ def step(model: mjx.Model, data: mjx.Data, speed, turn, n_substeps: int, max_acc
         targets = prev + frac[:, None] * dv
 
     def sub(d, v):
-        d = physics_step(model, d, v, turn)
+        d = physics_step(model, d, v, turn, sup=sup)
         ci = contact_info(model, d)
         lat = jnp.abs(robot_velocities(d)[:, 1])
         return d, (ci.in_contact, ci.penetration, lat, is_finite(d))
