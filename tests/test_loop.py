@@ -101,11 +101,13 @@ def test_noisy_pushes_with_a_constant_rectifier(mode):
     must pull (README: findings).
     """
     cfg = load_config(overrides=["run.horizon_s=80", f"rectifier.mode={mode}", "camera.noise_px=0.1",
-                                 "object.features=corners+midpoints"])
+                                 "object.features=corners+midpoints",
+                                 # the earlier evaluation, whose findings the docstring states: its strict grade
+                                 "control.contact_semantics=strict", "convergence.stop=ground_truth"])
     s, traj, _ = run_cases(cfg)
-    outcome = [Failure(int(f)) for f in s["failure"]]
+    outcome = [Failure(int(f)) for f in s["strict_failure"]]
     if mode == "fused":
-        assert np.all(s["converged"]), outcome
+        assert np.all(s["strict_converged"]), outcome
     else:
         assert outcome[1:] == [Failure.NONE, Failure.NONE] and outcome[0] == Failure.CONTACT_LOST, outcome
     for c in range(len(cfg.cases)):
@@ -118,9 +120,11 @@ def test_noisy_pushes_with_a_constant_rectifier(mode):
 
 
 def _failure_batch(strict: bool):
-    """One batch, one compilation, a constructed case per failure code."""
+    """One batch, one compilation, a constructed case per failure code, under the paper's reading (the strict
+    semantics and the ground-truth stop, where every code is terminal); the codes are the strict grade's."""
     cases = "cases=[[4,-6,-50],[0,0,0],[0,-6,135],[4,-6,-50],[4,-6,-50],[0,-8,0],[30,-6,0]]"
     cfg = load_config(overrides=[cases, "run.horizon_s=10", "rectifier.mode=per_frame", "control.choose_direction=false",
+                                 "control.contact_semantics=strict", "convergence.stop=ground_truth",
                                  f"control.strict_angular_speed={'true' if strict else 'false'}"], validate=False)
     p = params_from_config(cfg)
     start = p.start.at[0].set(jnp.nan)  # case 0: NaN start
@@ -128,7 +132,7 @@ def _failure_batch(strict: bool):
     gains = p.gains._replace(k_alpha=p.gains.k_alpha.at[4].set(6.0))  # case 4: omega far beyond v / r
     p = p._replace(start=start, mu_c=mu_c, gains=gains)
     s, _, _ = batched_rollout(settings_from_config(cfg, record=False))(p)
-    return [Failure(int(f)) for f in s.failure], np.asarray(s.t_failure)
+    return [Failure(int(f)) for f in s.strict_failure], np.asarray(s.t_strict_failure)
 
 
 def test_failure_codes():
