@@ -42,6 +42,8 @@ MU_C = 0.6  # robot-object friction
 MU_F = 0.5  # object-floor friction
 MASS = 10.0  # kg
 FEATURES = "corners"  # "corners" | "corners+midpoints"
+SUPPORT = "corners"  # MJX floor friction: at MJX's 4 corner contacts, or "distributed" over the bottom face
+SUPPORT_GRID = 8  # points per side of the "distributed" support
 
 # [robots]
 ROBOT_RADIUS = 0.15  # m

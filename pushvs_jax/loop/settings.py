@@ -164,6 +164,8 @@ class LoopSettings:
     contact_semantics: ContactSemantics = ContactSemantics.REGAIN  # paper.CONTACT_SEMANTICS
     max_gap: float = paper.MAX_GAP_M  # m: "regain": a robot farther than this behind its face has lost contact ...
     max_gap_frames: int = 50  # ... or one separated for more than this many camera frames
+    mjx_support: str = paper.SUPPORT  # the MJX plant's floor friction: "corners" | "distributed" (sim.mjx_plant.Support)
+    mjx_support_grid: int = paper.SUPPORT_GRID  # points per side of the "distributed" support
 
     def __post_init__(self):
         for name, cls in _ENUM_FIELDS.items():
@@ -180,6 +182,10 @@ class LoopSettings:
         for name in ("record_every", "calibration_views", "degenerate_grace", "pull_grace", "max_gap_frames"):
             if int(getattr(self, name)) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        if self.mjx_support not in ("corners", "distributed"):
+            raise ValueError(f"unknown mjx_support {self.mjx_support!r}; choose one of ['corners', 'distributed']")
+        if int(self.mjx_support_grid) < 2:
+            raise ValueError(f"mjx_support_grid must be >= 2, got {self.mjx_support_grid!r}")
         if int(self.stop_frames) < 1:
             raise ValueError(f"stop_frames must be >= 1, got {self.stop_frames!r}")
         for name in ("dt", "robot_radius", "marker_height", "marker_spacing", "mjx_speed_cap"):

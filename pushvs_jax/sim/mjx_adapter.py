@@ -104,9 +104,8 @@ def make_plant(p, settings, start, delta, pp_true, faces) -> Plant:
     grace = settings.pull_grace
     regain = settings.contact_semantics == "regain"
     max_gap, max_gap_frames = settings.max_gap, settings.max_gap_frames
-    # LoopSettings.mjx_support / mjx_support_grid (config object.support / object.support_grid); read with a
-    # default so that settings made before those fields existed keep the corners.
-    sup = M.support(getattr(settings, "mjx_support", "corners"), getattr(settings, "mjx_support_grid", M.DEFAULT_SUPPORT_GRID))
+    # LoopSettings.mjx_support / mjx_support_grid (config object.support / object.support_grid)
+    sup = M.support(settings.mjx_support, settings.mjx_support_grid)
 
     def step(state: MjxState, speed, turn):
         data, info = M.step(model, state.data, speed, turn, n_phys, max_accel=MAX_ACCEL, sup=sup)

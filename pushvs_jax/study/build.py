@@ -122,6 +122,8 @@ def settings_from_config(cfg: Config, record: bool = True) -> LoopSettings:
         contact_semantics=cfg.control.contact_semantics,
         max_gap=cfg.convergence.max_gap_m,
         max_gap_frames=round(cfg.convergence.max_gap_s / camera_dt),
+        mjx_support=cfg.object.support,
+        mjx_support_grid=cfg.object.support_grid,
     )
 
 

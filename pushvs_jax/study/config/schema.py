@@ -269,6 +269,15 @@ class ObjectConfig:
     mu_f: Pos = _f(P.MU_F, "", "object-floor friction coefficient", sweepable=True)
     mass: Pos = _f(P.MASS, "kg", "object mass", sweepable=True)
     features: FeatureKind = _f(FeatureKind(P.FEATURES), "", "image features on the top face")
+    support: Literal["corners", "distributed"] = _f(
+        P.SUPPORT,
+        "",
+        'the MJX plant\'s floor friction: "corners" = at MJX\'s 4 corner contacts; "distributed" = over a grid of the bottom face under the same load (the limit surface\'s support; docs/mjx_plant.md)',
+        late=True,
+    )
+    support_grid: Annotated[Int, Field(ge=2)] = _f(
+        P.SUPPORT_GRID, "", 'points per side of the "distributed" support (>= 2)', late=True
+    )
 
 
 @_python_errors("robots")
