@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The full-size maps of sweeps/README.md, on a machine with one GPU (the package importable from this checkout).
 # Usage: benchmarks/gpu_sweeps.sh OUTDIR studies   # the six studies of sweeps/ at their [sweep.full] size
-#        benchmarks/gpu_sweeps.sh OUTDIR million   # the 10^6-rollout pose map, and the chunk-memory check
+#        benchmarks/gpu_sweeps.sh OUTDIR million   # the 10^6-rollout pose map, the chunk-memory check, and the
+#                                                  # paper's pushes on MJX (preset sticking, then paper)
 # Writes OUTDIR/gpu.txt (card, driver, versions), OUTDIR/<part>.txt (what pushvs printed, with wall times),
 # and for "studies" OUTDIR/figures.tgz (each study's figures, summary.md/json, manifest) and
 # OUTDIR/chunks.tgz (its results, for pushvs_jax.load_results); for "million" OUTDIR/million.tgz (the same
@@ -26,5 +27,11 @@ case $part in
     python3 -m pushvs_jax.cli run sweeps/million.toml --full --set sweep.chunk=4000000 --out "$w/million_big" \
       --no-progress > "$out/memcheck.txt" 2>&1
     echo "exit status: $?" >> "$out/memcheck.txt"
-    (cd "$w" && tar czf "$out/million.tgz" --exclude='chunks' million) ;;
+    (cd "$w" && tar czf "$out/million.tgz" --exclude='chunks' million)
+    # The paper's three pushes on the MJX plant, the whole horizon: the default preset, then the paper's law.
+    for preset in sticking paper; do
+      python3 -m pushvs_jax.cli reproduce-paper --backend mjx --set control.preset=$preset --out "$w/mjx_$preset" \
+        --no-plots >> "$out/million.txt" 2>&1
+      cp "$w/mjx_$preset/summary.json" "$out/mjx_$preset.summary.json"
+    done ;;
 esac
