@@ -133,16 +133,54 @@ def test_a_truncated_chunk_is_named_refused_and_recomputed(true_run, tmp_path):
     _assert_same(load_results(out), load_results(true_run))
 
 
+def _payload_offsets(path) -> list[int]:
+    """The file offsets of the first data byte of every array in an (uncompressed) .npz file."""
+    import zipfile
+
+    raw = path.read_bytes()
+    out = []
+    with zipfile.ZipFile(path) as z:
+        for info in z.infolist():
+            start = info.header_offset + 30 + int.from_bytes(raw[info.header_offset + 26 : info.header_offset + 28], "little")
+            start += int.from_bytes(raw[info.header_offset + 28 : info.header_offset + 30], "little")
+            with z.open(info) as f:
+                version = np.lib.format.read_magic(f)
+                read = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+                read(f)
+                header_len = f.tell()
+            out.append(start + header_len)
+    return out
+
+
 @GROUP
-@pytest.mark.parametrize("where", [0.3, 0.5, 0.7, 0.9])
-def test_a_bit_flipped_chunk_is_refused(true_run, tmp_path, where):
+@pytest.mark.parametrize("which", [0, 7, 15, -1])
+def test_a_bit_flipped_array_is_refused(true_run, tmp_path, which):
+    """A flipped bit in any array's data is caught (zip CRC or the chunk's checksum) and named in one line."""
     out = _copy(true_run, tmp_path)
+    offsets = _payload_offsets(_chunk(out, 1))
     data = bytearray(_chunk(out, 1).read_bytes())
-    data[int(len(data) * where)] ^= 0x10
+    data[offsets[which]] ^= 0x10
     _chunk(out, 1).write_bytes(bytes(data))
     with pytest.raises(ValueError, match=r"chunk_00001\.npz: ") as e:
         load_results(out)
     assert "\n" not in str(e.value)
+
+
+@GROUP
+@pytest.mark.parametrize("where", [0.3, 0.5, 0.7, 0.9])
+def test_a_bit_flipped_anywhere_never_changes_the_results_silently(true_run, tmp_path, where):
+    """A flip anywhere in the file is refused, naming the chunk, unless it hit zip bookkeeping that no reader
+    uses (a central-directory entry's file attributes, say), when the results are exactly the true run's."""
+    out = _copy(true_run, tmp_path)
+    data = bytearray(_chunk(out, 1).read_bytes())
+    data[int(len(data) * where)] ^= 0x10
+    _chunk(out, 1).write_bytes(bytes(data))
+    try:
+        res = load_results(out)
+    except ValueError as e:
+        assert "chunk_00001.npz: " in str(e) and "\n" not in str(e)
+    else:
+        _assert_same(res, load_results(true_run))
 
 
 @GROUP

@@ -102,6 +102,19 @@ def test_resume_gives_the_uninterrupted_result(full_run, tmp_path):
 
 
 @SWEEP_GROUP
+def test_restart_starts_over_with_the_same_config(full_run, tmp_path):
+    """--restart discards the results in --out even when the config is unchanged (it kept them before)."""
+    cfg = loads_config(SWEEP)
+    run_sweep(cfg, tmp_path, progress=False, max_chunks=1, log=lambda *a: None)
+    chunk0 = tmp_path / "chunks" / "chunk_00000.npz"
+    before = chunk0.stat().st_mtime_ns
+    lines = []
+    run_sweep(cfg, tmp_path, progress=False, restart=True, log=lines.append)
+    assert chunk0.stat().st_mtime_ns != before, "chunk 0 was kept"
+    assert any("0 chunks already done" in line for line in lines), lines
+
+
+@SWEEP_GROUP
 def test_changed_config_is_refused(full_run, tmp_path):
     run_sweep(loads_config(SWEEP), tmp_path, progress=False, max_chunks=1, log=lambda *a: None)
     with pytest.raises(RunDirConflict, match="different config"):

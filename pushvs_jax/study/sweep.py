@@ -336,7 +336,7 @@ def _prepare_dir(cfg: Config, out: Path, h: str, restart: bool, log) -> bool:
                 f"{out} holds a run of a different config (hash {str(old.get('config_hash', '?'))[:12]}, "
                 f"this one {h[:12]}); use another --out or --restart to start over"
             )
-        if (old is None and restart) or (old is not None and old.get("config_hash") != h):
+        if restart or (old is not None and old.get("config_hash") != h):  # --restart: start over, same config too
             for f in chunks_dir.glob("chunk_*.npz"):
                 f.unlink()
     elif restart and chunks_dir.exists():
