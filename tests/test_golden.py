@@ -23,7 +23,8 @@ RTOL, ATOL = 1e-9, 1e-12
 # what may differ between two honest runs: the clock, the machine and the versions
 VOLATILE = {"timing", "device", "jax_version", "version", "versions"}
 
-pytestmark = pytest.mark.timeout(1200)
+# One xdist group: the module fixture runs the golden commands once, not once on each worker.
+pytestmark = [pytest.mark.timeout(1200), pytest.mark.xdist_group("golden")]
 
 
 def compare_json(new, old, where="$", atol=ATOL):
