@@ -17,7 +17,7 @@ import numpy as np
 from ._version import __version__
 from .failures import FAILURE_NAMES, Outcome
 from .runtime import INTERRUPT_EXIT, STALL_EXIT, Stalled, call_with_limit, exit_now, jaxlib_lapack_deadlock, wait_for_writes
-from .study.config import FIGURE_KINDS, ConfigError, full_size, load_config, variant_configs
+from .study.config import FIGURE_KINDS, ConfigError, apply_overrides, full_size, load_config, variant_configs
 from .study.experiment import BackendUnavailable, reproduce_paper, require_backend
 from .study.optimize import run_optimize
 from .study.sensitivity import run_sensitivity
@@ -97,6 +97,14 @@ def _summary_lines(name, res) -> list[str]:
     return lines
 
 
+def full_sized(cfg, overrides):
+    """cfg at its ``[sweep.full]`` size, the ``--set sweep.*`` overrides applied again on top: what the user
+    sets explicitly wins over the config's full-size table (``--full --set sweep.chunk=N`` runs chunks of N)."""
+    sweep_sets = [o for o in overrides if o.split("=", 1)[0].strip().startswith("sweep.")]
+    cfg = full_size(cfg)
+    return apply_overrides(cfg, sweep_sets) if sweep_sets else cfg
+
+
 def _run(args) -> int:
     cfg = _load(args)
     if args.full:
@@ -105,7 +113,7 @@ def _run(args) -> int:
                 f"error: {args.config}: sweep.full: --full needs a [sweep.full] table (samples / chunk / axes)", file=sys.stderr
             )
             return 2
-        cfg = full_size(cfg)
+        cfg = full_sized(cfg, args.set or [])
     for _, v in variant_configs(cfg, args.config):  # every variant validated before any work
         require_backend(v)
     out = run_study(

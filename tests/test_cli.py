@@ -125,3 +125,15 @@ def test_run_verbosity_moves_diagnostics_not_results(tmp_path, capsys):
     # the default's lines are all in -v's, in the same order (the debug lines between them; times and paths differ)
     it = iter(verbose)
     assert all(any(v.split(" ")[:2] == d.split(" ")[:2] for v in it) for d in default), (default, verbose)
+
+
+def test_full_size_keeps_an_explicit_sweep_set():
+    """--full --set sweep.chunk=N runs chunks of N: the user's --set wins over [sweep.full] (it used to lose, so a
+    chunk meant to be refused for its memory ran at the full table's size)."""
+    from pushvs_jax.cli import full_sized
+    from pushvs_jax.study.config import load_config
+
+    sets = ["sweep.chunk=4000000"]
+    cfg = full_sized(load_config("sweeps/million.toml", sets), sets)
+    assert cfg.sweep.chunk == 4000000
+    assert full_sized(load_config("sweeps/million.toml"), []).sweep.chunk == 262144  # the full table, unset
