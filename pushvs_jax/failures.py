@@ -9,6 +9,11 @@ import jax
 import jax.numpy as jnp
 
 
+def code_names(cls: type[enum.IntEnum]) -> list[str]:
+    """The lower-case names of an integer code enum, index = code (FAILURE_NAMES, OUTCOME_NAMES, ...)."""
+    return [m.name.lower() for m in sorted(cls, key=int)]
+
+
 class Failure(enum.IntEnum):
     """Why a rollout did not converge (NONE: it converged).
 
@@ -39,7 +44,7 @@ class Failure(enum.IntEnum):
 
     @classmethod
     def names(cls) -> list[str]:
-        return [m.name.lower() for m in sorted(cls, key=int)]
+        return code_names(cls)
 
 
 MESSAGES = {
@@ -75,7 +80,7 @@ class Outcome(enum.IntEnum):
 
     @classmethod
     def names(cls) -> list[str]:
-        return [m.name.lower() for m in sorted(cls, key=int)]
+        return code_names(cls)
 
 
 class Phase(enum.IntEnum):
@@ -88,7 +93,7 @@ class Phase(enum.IntEnum):
 
     @classmethod
     def names(cls) -> list[str]:
-        return [m.name.lower() for m in sorted(cls, key=int)]
+        return code_names(cls)
 
 
 OUTCOME_NAMES = Outcome.names()

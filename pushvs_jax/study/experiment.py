@@ -21,7 +21,7 @@ import numpy as np
 
 from .._version import __version__
 from ..control import condition_margins, pushing_points
-from ..failures import FAILURE_NAMES, OUTCOME_NAMES, PHASE_NAMES
+from ..failures import FAILURE_NAMES, OUTCOME_NAMES, PHASE_NAMES, code_names
 from ..geometry import box_corners
 from ..loop import batched_rollout
 from ..sim.plant import get_plant
@@ -55,7 +55,7 @@ class BackendUnavailable(RuntimeError):
 
 
 # trajectories.npz "vision_status": code -> name (vision.VisionStatus)
-VISION_STATUS_NAMES = [m.name.lower() for m in sorted(VisionStatus, key=int)]
+VISION_STATUS_NAMES = code_names(VisionStatus)
 
 
 def condition_scales(cfg: Config) -> tuple[float, float]:
