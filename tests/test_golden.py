@@ -62,7 +62,8 @@ def compare_npz(new_file, old_file, atol=ATOL):
 @pytest.fixture(scope="module")
 def fresh(tmp_path_factory):
     out = tmp_path_factory.mktemp("golden")
-    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    # make_golden pins OpenBLAS's kernels itself; a user's XLA_FLAGS or OpenBLAS settings must not reach it
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS" and not k.startswith("OPENBLAS")}
     r = subprocess.run([sys.executable, str(GOLDEN / "make_golden.py"), str(out)], env=env,
                        capture_output=True, text=True, timeout=1100)
     assert r.returncode == 0, r.stderr[-4000:]

@@ -11,6 +11,13 @@ and the first and the third again under the earlier semantics (LEGACY: the true 
 terminal), written as legacy_*: tests/golden/legacy/ holds what the code gave before the semantics changed,
 recorded then and never rewritten by --update.
 It enables x64 for its own process only, so call it as a script (the test runs it in a subprocess).
+
+It also pins OpenBLAS's kernels (OPENBLAS_CORETYPE=Haswell, before NumPy or SciPy load it).  The CPU's LAPACK
+calls (the vision's homography and the solver's factorisations, through SciPy's OpenBLAS) run kernels that
+OpenBLAS picks by the CPU at run time: with AVX-512 it takes others than with AVX2, their sums round
+differently, and over a 120 s closed loop that moved a result by 4e-9 (relative), past the 1e-9 the
+comparison allows.  Haswell's kernels run on every x86-64 CPU with AVX2; the golden files were recorded
+with them.  Elsewhere (another architecture) the variable is ignored.
 """
 
 from __future__ import annotations
@@ -33,8 +40,13 @@ LEGACY = ["--set", 'convergence.stop="ground_truth"', "--set", 'control.contact_
 RUNS |= {f"legacy_{name}": [*RUNS[name], *LEGACY] for name in ("paper_ideal", "sweep")}
 
 
+PINNED_ENV = {"JAX_ENABLE_X64": "1", "OPENBLAS_CORETYPE": "Haswell"}
+
+
 def make(out: Path, legacy: bool = True) -> None:
-    os.environ["JAX_ENABLE_X64"] = "1"
+    if "numpy" in sys.modules and os.environ.get("OPENBLAS_CORETYPE") != PINNED_ENV["OPENBLAS_CORETYPE"]:
+        raise RuntimeError("make_golden: NumPy was loaded before OPENBLAS_CORETYPE was pinned; run it as a script")
+    os.environ.update(PINNED_ENV)
     import numpy as np
 
     from pushvs_jax import load_results
