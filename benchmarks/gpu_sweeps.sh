@@ -3,12 +3,14 @@
 # Usage: benchmarks/gpu_sweeps.sh OUTDIR studies   # the six studies of sweeps/ at their [sweep.full] size
 #        benchmarks/gpu_sweeps.sh OUTDIR million   # the 10^6-rollout pose map, the chunk-memory check, and the
 #                                                  # paper's pushes on MJX (preset sticking, then paper)
+#        benchmarks/gpu_sweeps.sh OUTDIR robust CONFIG...  # the given configs (sweeps/robust*.toml) at full size
 # Writes OUTDIR/gpu.txt (card, driver, versions), OUTDIR/<part>.txt (what pushvs printed, with wall times),
 # and for "studies" OUTDIR/figures.tgz (each study's figures, summary.md/json, manifest) and
 # OUTDIR/chunks.tgz (its results, for pushvs_jax.load_results); for "million" OUTDIR/million.tgz (the same
 # without the chunks, which hold 10^6 rows).
 set -u
-out=${1:?usage: benchmarks/gpu_sweeps.sh OUTDIR studies|million}; part=${2:?studies|million}
+out=${1:?usage: benchmarks/gpu_sweeps.sh OUTDIR studies|million|robust}; part=${2:?studies|million|robust}
+shift 2
 w=${WORK:-/tmp/pushvs_sweeps}
 mkdir -p "$out" "$w"
 export PYTHONUNBUFFERED=1
@@ -33,5 +35,12 @@ case $part in
       python3 -m pushvs_jax.cli reproduce-paper --backend mjx --set control.preset=$preset --out "$w/mjx_$preset" \
         --no-plots >> "$out/million.txt" 2>&1
       cp "$w/mjx_$preset/summary.json" "$out/mjx_$preset.summary.json"
+    done ;;
+  robust)
+    # Each config at full size, then its figures, summaries and results (small: at most 10^4 rows a variant).
+    for cfg in "$@"; do
+      name=$(basename "$cfg" .toml)
+      { time python3 -m pushvs_jax.cli run "$cfg" --full --out "$w/$name" --no-progress ; } > "$out/$name.txt" 2>&1
+      (cd "$w" && tar czf "$out/$name.tgz" --exclude='*.claim' --exclude='*.lock' "$name")
     done ;;
 esac

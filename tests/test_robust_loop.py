@@ -25,13 +25,15 @@ rollout_mod = importlib.import_module("pushvs_jax.loop.rollout")
 
 def test_the_robust_preset_sets_its_keys_and_an_explicit_key_wins():
     cfg = load_config(None, ["control.preset=robust"])
-    assert cfg.vision.filter == "ekf" and cfg.vision.homography == "hypotheses" and cfg.vision.still_frames == 10
+    assert cfg.vision.filter == "ekf" and cfg.vision.homography == "hypotheses" and cfg.vision.still_frames == 30
+    assert cfg.rectifier.mode == "held" and cfg.rectifier.calibration_views == 32
     assert cfg.control.endgame == "hold_bearing" and cfg.control.direction_set == "any"  # the paper's law
     cfg = load_config(None, ["control.preset=robust", "vision.filter=none"])
     assert cfg.vision.filter == "none" and cfg.vision.homography == "hypotheses"
     both = load_config(None, ["control.preset=sticking+robust"])
     assert both.vision.filter == "ekf" and both.control.direction_set == "face_normals"
-    assert set(ROBUST_PRESET) == {"vision", "control"}
+    assert set(ROBUST_PRESET) == {"vision", "rectifier", "control"}
+    assert load_config(None, ["control.preset=robust", "rectifier.mode=fused"]).rectifier.mode == "fused"
 
 
 def test_a_variant_naming_a_preset_gets_its_keys(tmp_path):

@@ -359,7 +359,7 @@ class ControlConfig:
     preset: Literal["paper", "sticking", "robust", "sticking+robust"] = _f(
         P.PRESET,
         "",
-        'defaults for the keys below (and [vision]) not set in the file or by --set: "paper" = the paper\'s law; "sticking" = the law for sticking contacts on the MJX plant (STICKING_PRESET: face-normal pushes, estimated pivot, curvature bound 0.4, measured feed-forward, wide pushing points, the ideal plant\'s pivot on the contact line; docs/mjx_plant.md); "robust" = the paper\'s law on a real camera (ROBUST_PRESET: filtered image state, robust homographies, the bearing held in the endgame; docs/robust.md); "sticking+robust" = both',
+        'defaults for the keys below (and [vision]) not set in the file or by --set: "paper" = the paper\'s law; "sticking" = the law for sticking contacts on the MJX plant (STICKING_PRESET: face-normal pushes, estimated pivot, curvature bound 0.4, measured feed-forward, wide pushing points, the ideal plant\'s pivot on the contact line; docs/mjx_plant.md); "robust" = the paper\'s law on a real camera (ROBUST_PRESET: images at rest averaged, a rectifier calibrated from 32 views and held, filtered image state, robust homographies, the bearing held in the endgame; docs/robust.md); "sticking+robust" = both',
     )
     choose_direction: Bool = _f(P.CHOOSE_DIRECTION, "", "choose the pushing direction by eq. (22); false: delta = 0")
     direction_set: DirectionSet = _f(
@@ -739,11 +739,14 @@ STICKING_PRESET: dict[str, dict[str, Any]] = {
     "robots": {"offset_fraction": 0.9},
 }
 
-# control.preset = "robust": the paper's law on a real camera (docs/robust.md): a filtered image state, robust
-# homographies and the target's bearing held in the endgame.  Its keys take these values unless the file or --set
-# gives them; "sticking+robust" applies STICKING_PRESET and then these.
+# control.preset = "robust": the paper's law on a real camera (docs/robust.md): the images at rest averaged over
+# 30 frames, a rectifier calibrated from 32 views and held (fusing the run's noisy frames into it biased phi_bar
+# by degrees at 1 px: benchmarks/rectifier_bias.py), a filtered image state, robust homographies and the target's
+# bearing held in the endgame.  Its keys take these values unless the file or --set gives them; "sticking+robust"
+# applies STICKING_PRESET and then these.
 ROBUST_PRESET: dict[str, dict[str, Any]] = {
-    "vision": {"filter": "ekf", "homography": "hypotheses", "still_frames": 10},
+    "vision": {"filter": "ekf", "homography": "hypotheses", "still_frames": 30},
+    "rectifier": {"mode": "held", "calibration_views": 32},
     "control": {"endgame": "hold_bearing"},
 }
 
