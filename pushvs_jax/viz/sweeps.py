@@ -995,7 +995,8 @@ def _noise(studies, cfg):
             for ax in (ax0, ax1, ax2):
                 ax.set_xlabel(_label("camera.noise_px"))
             extra = [_tolerance_handle()] + ([_strict_line_handle()] if "strict_converged" in res else [])
-            ax0.legend(handles=[*ax0.get_legend_handles_labels()[0], *extra], loc="lower left")
+            handles = [*ax0.get_legend_handles_labels()[0], *extra]  # below the panels: inside, it hid the curves
+            fig.legend(handles=handles, loc="outside lower center", ncols=min(5, len(handles)))
         suffix = f"_{name}" if name else ""
         figs.append((fig, "noise" + suffix))
         classes, m = _stack_figure(
