@@ -96,6 +96,24 @@ def test_hypotheses_recover_h_and_flag_the_false_matches(n, n_out):
         assert e_plain > 5.0, (seed, e_plain)
 
 
+@pytest.mark.parametrize(("n", "n_out"), [(8, 2), (16, 3)])
+def test_hypotheses_agree_with_opencv_ransac(n, n_out):
+    """The second opinion: OpenCV's RANSAC (cv2.findHomography, same 3 px threshold) on the same scenes flags
+    the same false matches, and the two fits map the true inliers to within a pixel of each other."""
+    cv2 = pytest.importorskip("cv2")
+    cv2.setRNGSeed(0)
+    for seed in range(3):
+        src, dst, inl = scene(n, n_out, seed)
+        r = robust(src, dst, method="hypotheses", inlier_px=3.0)
+        H_cv, mask = cv2.findHomography(src.astype(np.float64), dst.astype(np.float64), cv2.RANSAC, 3.0)
+        assert H_cv is not None, seed
+        cv_inl = mask.ravel().astype(bool)
+        assert np.array_equal(cv_inl, inl), (seed, cv_inl, inl)
+        assert np.array_equal(np.asarray(r.inliers), cv_inl), (seed, np.asarray(r.inliers), cv_inl)
+        gap = np.max(np.linalg.norm(apply(r.result.H, src) - apply(H_cv, src), axis=1)[inl])
+        assert gap < 1.0, (seed, gap)
+
+
 def test_the_subsets_are_fixed_at_trace_time():
     from pushvs_jax.vision.homography import _subsets
 
