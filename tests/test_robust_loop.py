@@ -26,7 +26,7 @@ rollout_mod = importlib.import_module("pushvs_jax.loop.rollout")
 def test_the_robust_preset_sets_its_keys_and_an_explicit_key_wins():
     cfg = load_config(None, ["control.preset=robust"])
     assert cfg.vision.filter == "ekf" and cfg.vision.homography == "hypotheses" and cfg.vision.still_frames == 30
-    assert cfg.rectifier.mode == "held" and cfg.rectifier.calibration_views == 32
+    assert cfg.rectifier.mode == "held" and cfg.rectifier.calibration_views == 32 and cfg.vision.filter_process == 1.0
     assert cfg.control.endgame == "hold_bearing" and cfg.control.direction_set == "any"  # the paper's law
     cfg = load_config(None, ["control.preset=robust", "vision.filter=none"])
     assert cfg.vision.filter == "none" and cfg.vision.homography == "hypotheses"

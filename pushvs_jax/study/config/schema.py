@@ -741,11 +741,12 @@ STICKING_PRESET: dict[str, dict[str, Any]] = {
 
 # control.preset = "robust": the paper's law on a real camera (docs/robust.md): the images at rest averaged over
 # 30 frames, a rectifier calibrated from 32 views and held (fusing the run's noisy frames into it biased phi_bar
-# by degrees at 1 px: benchmarks/rectifier_bias.py), a filtered image state, robust homographies and the target's
-# bearing held in the endgame.  Its keys take these values unless the file or --set gives them; "sticking+robust"
-# applies STICKING_PRESET and then these.
+# by degrees at 1 px: benchmarks/rectifier_bias.py), a filtered image state whose process noise (1.0) keeps its lag
+# off the final orientation (sweeps/robust_process.toml), robust homographies and the target's bearing held in the
+# endgame.  Its keys take these values unless the file or --set gives them; "sticking+robust" applies
+# STICKING_PRESET and then these.
 ROBUST_PRESET: dict[str, dict[str, Any]] = {
-    "vision": {"filter": "ekf", "homography": "hypotheses", "still_frames": 30},
+    "vision": {"filter": "ekf", "filter_process": 1.0, "homography": "hypotheses", "still_frames": 30},
     "rectifier": {"mode": "held", "calibration_views": 32},
     "control": {"endgame": "hold_bearing"},
 }
