@@ -321,12 +321,16 @@ def _log_norm(grids, floor: float) -> LogNorm:
     return LogNorm(lo, hi)
 
 
-def _error_colorbar(fig, mesh, axs, label: str, tol: float):
-    """A colour bar for error maps, the user's tolerance marked on it."""
-    cb = fig.colorbar(mesh, ax=axs, label=label, shrink=0.9)
+def _error_colorbar(fig, mesh, axs, label: str, tol: float, location: str = "right"):
+    """A colour bar for error maps, the user's tolerance marked on it (``location``: "right" or "bottom")."""
+    cb = fig.colorbar(mesh, ax=axs, label=label, shrink=0.9, location=location)
     if mesh.norm.vmin < tol < mesh.norm.vmax:
-        cb.ax.axhline(tol, color="k", linewidth=1.0)
-        cb.ax.text(1.0, tol, " tol.", transform=cb.ax.get_yaxis_transform(), va="center", ha="left", fontsize=6)
+        if location == "bottom":
+            cb.ax.axvline(tol, color="k", linewidth=1.0)
+            cb.ax.text(tol, 1.0, "tol.", transform=cb.ax.get_xaxis_transform(), va="bottom", ha="center", fontsize=6)
+        else:
+            cb.ax.axhline(tol, color="k", linewidth=1.0)
+            cb.ax.text(1.0, tol, " tol.", transform=cb.ax.get_yaxis_transform(), va="center", ha="left", fontsize=6)
     return cb
 
 
@@ -386,14 +390,19 @@ def _companions(kind, panels, shape, xkey, ykey, cfg, *, errors=True, equal=Fals
         )
         _frame(
             axs,
-            [p._replace(row=2 * p.row) for p in panels] + [p._replace(row=2 * p.row + 1, title="") for p in panels],
+            [p._replace(row=2 * p.row, title=f"{p.title} · position") for p in panels]
+            + [p._replace(row=2 * p.row + 1, title=f"{p.title} · orientation") for p in panels],
             xkey,
             ykey,
             equal,
         )
         tol = cfg.convergence
+        # One bar to the right, the other below: two bars on the right, each over every other row, took the same
+        # slot and overlapped.
         _error_colorbar(fig, m_pos, pos_axs.ravel().tolist(), "median final position error [m]", tol.pos_tol_m)
-        _error_colorbar(fig, m_ori, ori_axs.ravel().tolist(), "median final orientation error [deg]", tol.ori_tol_deg)
+        _error_colorbar(
+            fig, m_ori, ori_axs.ravel().tolist(), "median final orientation error [deg]", tol.ori_tol_deg, location="bottom"
+        )
     figs.append((fig, f"{kind}_errors"))
     return figs, maps
 
