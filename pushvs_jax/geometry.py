@@ -26,6 +26,13 @@ def wrap(a) -> jax.Array:
     return jnp.pi - jnp.mod(jnp.pi - a, 2 * jnp.pi)
 
 
+def norm(v, axis=-1) -> jax.Array:
+    """Euclidean norm of ``v`` along ``axis``, with a zero (not NaN) gradient where the norm is 0."""
+    n2 = jnp.sum(v * v, axis=axis)
+    ok = n2 > 0
+    return jnp.where(ok, jnp.sqrt(jnp.where(ok, n2, 1.0)), 0.0)
+
+
 def rot2(th) -> jax.Array:
     """The (2, 2) matrix of a counter-clockwise rotation by the scalar angle ``th``."""
     c, s = jnp.cos(th), jnp.sin(th)

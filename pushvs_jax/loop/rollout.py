@@ -648,7 +648,11 @@ def frame_step(
     rec = frame_record(t, pose, pose_n, robots, m, (v, w, speed, turn), on_face, act, model, dt)
     # What study.optimize builds its smooth objective from: the true state after the frame's motion,
     # the smallest commanded robot speed (before the robots refuse to pull) and the commands.
-    sig = SmoothSignals(true_state=ts, min_speed=min_speed_cmd, cmd=jnp.stack([v, w]), valid=act) if settings.smooth else None
+    sig = (
+        SmoothSignals(true_state=ts, min_speed=min_speed_cmd, cmd=jnp.stack([v, w]), valid=act, drift=plant.drift(pstate_n))
+        if settings.smooth
+        else None
+    )
     # "estimated": only frames in which the robots pushed count: the next frame's motion is theirs.
     pivot = (
         PivotMemory(m.pivot_sums, m.state.position, m.state.phi_bar, move)

@@ -432,6 +432,7 @@ class SmoothSignals(NamedTuple):
     min_speed: jax.Array  # the smallest commanded robot speed (before the robots refuse to pull)
     cmd: jax.Array  # (2,) v, omega
     valid: jax.Array
+    drift: jax.Array  # m, the contacts' largest slide along their faces since the start (the plant's ``drift``)
 
 
 class RolloutOutput(NamedTuple):

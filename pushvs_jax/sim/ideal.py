@@ -56,7 +56,7 @@ import jax
 import jax.numpy as jnp
 
 from ..failures import Failure
-from ..geometry import direction, motion_frame, rot2, to_motion_frame
+from ..geometry import direction, motion_frame, norm, rot2, to_motion_frame
 from .plant import Plant
 
 
@@ -249,5 +249,5 @@ def make_plant(p, settings, start, delta, pp_true, faces: Faces) -> Plant:
         step=step,
         object_pose=lambda s: s.pose,
         robot_poses=lambda s: robot_poses(s, delta, settings.robot_radius),
-        drift=lambda s: jnp.max(jnp.sqrt(jnp.sum((s.r - r0) ** 2, axis=1))),
+        drift=lambda s: jnp.max(norm(s.r - r0, axis=1)),
     )

@@ -35,7 +35,7 @@ import mujoco
 
 from .. import paper
 from ..failures import MJX_PRIORITY, Failure, first_failure
-from ..geometry import direction, rot2
+from ..geometry import direction, norm, rot2
 from . import mjx_plant as M
 from .mjx_plant import MjxState
 from .plant import Plant
@@ -137,5 +137,5 @@ def make_plant(p, settings, start, delta, pp_true, faces) -> Plant:
         step=step,
         object_pose=lambda s: M.object_pose(s.data),
         robot_poses=lambda s: M.robot_poses(s.data),
-        drift=lambda s: jnp.max(jnp.sqrt(jnp.sum((contact_body(s.data) - c0) ** 2, axis=1))),
+        drift=lambda s: jnp.max(norm(contact_body(s.data) - c0, axis=1)),
     )

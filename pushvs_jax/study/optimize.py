@@ -10,6 +10,7 @@ in ``docs/optimize.md``.  In short:
       J_i = dt * sum_n sigmoid(ln e_n / tau)            soft time to converge (s)
           + w_final * ln(1 + e_N)                        final error
           + w_pull * dt * sum_n s * softplus(-min_j v_j,n / s)   commanded pulling (m)
+          + w_drift * dt * sum_n d_n                         the contacts' slide along their faces (m s)
 
   with e_n = sqrt((rho_n / (rho_frac rho_0))^2 + (phi_n / phi_tol)^2) (e < 1:
   inside the convergence box), and the batch objective is mean_i J_i plus
@@ -215,7 +216,8 @@ def rollout_cost(sig, summary, settings, cfg: Config):
     soft_time = dt * jnp.sum(jax.nn.sigmoid(log_e / o.softness) * valid, axis=1)
     final = jnp.log1p(jnp.sqrt(e2[:, -1] + 1e-12))
     pull = dt * jnp.sum(PULL_SCALE * jax.nn.softplus(-sig.min_speed / PULL_SCALE) * valid, axis=1)
-    return {"soft_time": soft_time, "final": final, "pull": pull}
+    drift = dt * jnp.sum(sig.drift * valid, axis=1)  # m s: how far, and how long, the contacts slid along their faces
+    return {"soft_time": soft_time, "final": final, "pull": pull, "drift": drift}
 
 
 def condition_penalty(g: Gains, problem: Problem):
@@ -233,7 +235,7 @@ def objective(u, params, problem: Problem):
     gb = jax.tree.map(lambda x: jnp.broadcast_to(jnp.asarray(x, params.start.dtype), (n,)), g)
     summary, _, sig = jax.vmap(lambda p: rollout(p, settings))(params._replace(gains=gb))
     terms = rollout_cost(sig, summary, settings, cfg)
-    per = terms["soft_time"] + o.w_final * terms["final"] + o.w_pull * terms["pull"]
+    per = terms["soft_time"] + o.w_final * terms["final"] + o.w_pull * terms["pull"] + o.w_drift * terms["drift"]
     cond = condition_penalty(g, problem)
     J = jnp.mean(per) + o.w_conditions * cond
     aux = {k: jnp.mean(v) for k, v in terms.items()}

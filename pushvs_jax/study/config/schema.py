@@ -562,6 +562,11 @@ class OptimizeConfig:
     softness: Pos = _f(0.5, "", "tau of the soft convergence indicator sigmoid(ln e / tau) (docs/optimize.md)")
     w_final: NonNeg = _f(10.0, "s", "weight of the final error term ln(1 + e(T))")
     w_pull: NonNeg = _f(100.0, "s/m", "weight of the commanded pulling, integral of softplus-smoothed max(0, -min_i v_i) dt")
+    w_drift: NonNeg = _f(
+        0.0,
+        "1/m",
+        "weight of the contacts' slide along their faces, integral of the largest slide so far dt (0 = not in the objective)",
+    )
     w_conditions: NonNeg = _f(
         100.0, "s^2", "weight of the smoothed violations of (25), (26) and the ordering condition (corrected margins)"
     )
