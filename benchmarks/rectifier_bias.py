@@ -18,6 +18,7 @@ import argparse
 import jax
 import jax.numpy as jnp
 import numpy as np
+from pushvs_jax.geometry import wrap
 from pushvs_jax.loop.rollout import calibrate, make_eye, still
 from pushvs_jax.study.build import params_from_config, settings_from_config
 from pushvs_jax.study.config import load_config
@@ -29,7 +30,6 @@ def phi_errors(cfg_overrides, sigma, draws, poses_per_case=12, seed=0):
     settings = settings_from_config(cfg, record=False)
     params = params_from_config(cfg)
     dtype = params.start.dtype
-    n_cases = params.start.shape[0]
     s = jnp.linspace(0.0, 1.0, poses_per_case, dtype=dtype)
 
     def one(p, key):
@@ -48,13 +48,11 @@ def phi_errors(cfg_overrides, sigma, draws, poses_per_case=12, seed=0):
             return st.phi_bar
 
         phi = jax.vmap(read)(poses)
-        return jnp.degrees(jnp.arctan2(jnp.sin(phi - poses[:, 2]), jnp.cos(phi - poses[:, 2])))
+        return jnp.degrees(wrap(phi - poses[:, 2]))
 
     keys = jax.random.split(jax.random.PRNGKey(seed), draws)
     f = jax.jit(jax.vmap(jax.vmap(one, in_axes=(None, 0)), in_axes=(0, None)))
-    err = np.asarray(f(params, keys))  # (cases, draws, poses)
-    assert err.shape[0] == n_cases
-    return err
+    return np.asarray(f(params, keys))  # (cases, draws, poses)
 
 
 def main():
@@ -64,9 +62,9 @@ def main():
     args = ap.parse_args()
     settings = [
         ("8 views, 1 frame (the paper)", []),
-        ("8 views, 10 frames (robust)", ["vision.still_frames=10"]),
+        ("8 views, 10 frames (first robust)", ["vision.still_frames=10"]),
         ("32 views, 10 frames", ["vision.still_frames=10", "rectifier.calibration_views=32"]),
-        ("32 views, 30 frames", ["vision.still_frames=30", "rectifier.calibration_views=32"]),
+        ("32 views, 30 frames (robust)", ["vision.still_frames=30", "rectifier.calibration_views=32"]),
         ("64 views, 30 frames", ["vision.still_frames=30", "rectifier.calibration_views=64"]),
     ]
     print(f"sigma = {args.sigma} px, {args.draws} draws, noise-free current images along each case's path")

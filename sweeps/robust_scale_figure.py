@@ -17,9 +17,9 @@ import numpy as np
 from matplotlib.figure import Figure
 from pushvs_jax import load_study
 from pushvs_jax.failures import Outcome
+from pushvs_jax.paper import CAMERA_FOCAL_PX as PAPER_FOCAL_PX
 
-PAPER_BOX_PX = 29.0  # the box's size in the paper's image (focal 1000 px) at the target
-PAPER_FOCAL_PX = 1000.0
+PAPER_BOX_PX = 29.0  # the box's size in the paper's image (focal CAMERA_FOCAL_PX) at the target
 
 
 def main() -> None:

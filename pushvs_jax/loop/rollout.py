@@ -642,6 +642,7 @@ def frame_step(
     failure = jnp.where(fail_now, j.code, jnp.where(lost, plant_code, c.failure))
     t_fail = jnp.where(fail_now, t, jnp.where(lost, t + dt, c.t_fail))
     pose_n = plant.object_pose(pstate_n)
+    drift_n = plant.drift(pstate_n)
     ts = polar_state(pose_n, model.delta)
     reached = (ts[0] < settings.rho_frac * rho0) & (jnp.abs(ts[2]) < settings.phi_tol)
     gt_stop = act & ~stop_now & ~lost & reached & (settings.stop_rule == StopRule.GROUND_TRUTH) & (not settings.smooth)
@@ -649,7 +650,7 @@ def frame_step(
     # What study.optimize builds its smooth objective from: the true state after the frame's motion,
     # the smallest commanded robot speed (before the robots refuse to pull) and the commands.
     sig = (
-        SmoothSignals(true_state=ts, min_speed=min_speed_cmd, cmd=jnp.stack([v, w]), valid=act, drift=plant.drift(pstate_n))
+        SmoothSignals(true_state=ts, min_speed=min_speed_cmd, cmd=jnp.stack([v, w]), valid=act, drift=drift_n)
         if settings.smooth
         else None
     )
@@ -669,7 +670,7 @@ def frame_step(
         t_stop=jnp.where(stop_now, t, jnp.where(gt_stop, t + dt, c.t_stop)),
         n_near=n_near,
         strict=strict_grade(c.strict, c.alive, j, plant_code != Failure.NONE, act & ~stop_now, reached, t, dt),
-        acc=accumulate(c.acc, j, m, act, min_speed_cmd, plant.drift(pstate_n), t),
+        acc=accumulate(c.acc, j, m, act, min_speed_cmd, drift_n, t),
         n_degen=j.n_degen,
         n_pull=j.n_pull,
         frame=c.frame + 1,
