@@ -15,6 +15,7 @@ import sys
 import numpy as np
 
 from ._version import __version__
+from .compile_cache import ENV_VAR, configure_compile_cache, default_cache_dir
 from .failures import FAILURE_NAMES, Outcome
 from .runtime import INTERRUPT_EXIT, STALL_EXIT, Stalled, call_with_limit, exit_now, jaxlib_lapack_deadlock, wait_for_writes
 from .study.config import FIGURE_KINDS, ConfigError, apply_overrides, full_size, load_config, variant_configs
@@ -228,14 +229,25 @@ def build_parser() -> argparse.ArgumentParser:
     verbosity = p.add_mutually_exclusive_group()
     verbosity.add_argument("-v", "--verbose", action="store_true", help="also print debugging diagnostics (to stderr)")
     verbosity.add_argument("-q", "--quiet", action="store_true", help="print only results, warnings and errors")
+    # Every command that compiles takes --compile-cache (after the command's name, like its other options).
+    cache = argparse.ArgumentParser(add_help=False)
+    cache.add_argument(
+        "--compile-cache",
+        default=None,
+        metavar="DIR|off",
+        help=f"keep compiled programs in DIR, so that a second run compiles in seconds (default: ${ENV_VAR}, else "
+        f"{default_cache_dir()} on a GPU, none on a CPU: docs/performance.md says why); off: no cache",
+    )
     sub = p.add_subparsers(dest="command", required=True)
 
-    d = sub.add_parser("demo", help="print a demonstration of the vision front-end on a synthetic scene")
+    d = sub.add_parser("demo", parents=[cache], help="print a demonstration of the vision front-end on a synthetic scene")
     d.add_argument("--noise-px", type=NON_NEGATIVE, default=0.5, help="pixel noise (standard deviation, px)")
     d.add_argument("--seed", type=COUNT, default=0)
     d.set_defaults(func=_demo)
 
-    r = sub.add_parser("reproduce-paper", help="the paper's three pushes: a table, figures, summary.json, trajectories.npz")
+    r = sub.add_parser(
+        "reproduce-paper", parents=[cache], help="the paper's three pushes: a table, figures, summary.json, trajectories.npz"
+    )
     r.add_argument("--backend", choices=["ideal", "mjx"], default=None, help="plant (default: the config's run.backend)")
     r.add_argument("--out", default=None, help="output directory (default: out/paper)")
     r.add_argument("--config", default=None, help="experiment config (TOML; default: the built-in experiments/paper.toml)")
@@ -245,7 +257,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--no-plots", action="store_true", help="skip the figures")
     r.set_defaults(func=_reproduce)
 
-    u = sub.add_parser("run", help="a sweep: every case x the [sweep] axes, chunked, sharded over the local devices, resumable")
+    u = sub.add_parser(
+        "run", parents=[cache], help="a sweep: every case x the [sweep] axes, chunked, sharded over the local devices, resumable"
+    )
     u.add_argument("config", help="experiment config (TOML) with a [sweep] section")
     u.add_argument("--out", default=None, help="output directory (default: out/<config name>)")
     u.add_argument("--backend", choices=["ideal", "mjx"], default=None, help="plant (default: the config's run.backend)")
@@ -271,7 +285,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     u.set_defaults(func=_run)
 
-    b = sub.add_parser("bench", help="throughput: closed loop (ideal, MJX), the MJX physics floor, MuJoCo's C engine")
+    b = sub.add_parser(
+        "bench", parents=[cache], help="throughput: closed loop (ideal, MJX), the MJX physics floor, MuJoCo's C engine"
+    )
     b.add_argument("--backend", choices=["ideal", "mjx", "all"], default="all")
     b.add_argument("--sizes", type=POSITIVE_INT, nargs="+", default=[1024, 4096], help="batch sizes (default: 1024 4096)")
     b.add_argument("--horizon-s", type=POSITIVE, default=10.0, help="simulated seconds per rollout (default: 10)")
@@ -304,6 +320,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     o = sub.add_parser(
         "optimize",
+        parents=[cache],
         help="tune the gains by gradient (optax) over the config's batch; held-out check; random search at the same budget",
     )
     o.add_argument("config", help="experiment config (TOML) with an [optimize] section (e.g. experiments/optimize_gains.toml)")
@@ -319,6 +336,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser(
         "sensitivity",
+        parents=[cache],
         help="gradients of the soft time to converge and the final error with respect to the camera's "
         "height, tilt, focal length and principal point, over a map of placements",
     )
@@ -394,6 +412,8 @@ def main(argv=None) -> int:
     warning = jaxlib_lapack_deadlock()
     if warning:
         LOG.warning(f"warning: {warning}")
+    if hasattr(args, "compile_cache"):  # the commands that compile (not plot: it need not even start JAX)
+        configure_compile_cache(args.compile_cache)
     try:
         return call_with_limit(lambda: args.func(args), limit_s=None, what=f"pushvs {args.command}")
     except ConfigError as e:

@@ -9,6 +9,9 @@ import os
 import sys
 
 os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+# The commands' persistent compile cache stays off in the suite (a test that wants one names its directory):
+# tests neither write the user's cache nor depend on what an earlier run left there.
+os.environ["PUSHVS_COMPILE_CACHE"] = "off"
 
 import jax  # noqa: E402
 
