@@ -7,11 +7,13 @@ and ``trajectories.npz``.
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 import os
 import time
 import warnings
+import zipfile
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +31,7 @@ from ..vision import VisionStatus
 from .build import camera_from_config, gains_from_config, params_from_config, settings_from_config
 from .config import Config, apply_overrides, config_to_dict
 from .io import write_json_atomic, write_npz_atomic
+from .sweep import RunDirError
 
 _log = logging.getLogger(__name__)
 
@@ -41,11 +44,13 @@ __all__ = [
     "format_table",
     "gain_margins",
     "gains_from_config",
+    "load_paper_run",
     "params_from_config",
     "reproduce_paper",
     "require_backend",
     "run_cases",
     "settings_from_config",
+    "trajectory_arrays",
     "warn_margins",
 ]
 
@@ -254,6 +259,56 @@ def compare_plants(cfg: Config, traj: dict, *, log=print) -> dict:
     }
 
 
+PAPER_RUN_FILES = ("trajectories.npz", "summary.json")
+
+
+def trajectory_arrays(traj: dict, summary: dict) -> dict[str, np.ndarray]:
+    """What ``trajectories.npz`` holds (docs/results.md): ``traj``, the recorded frames of ``run_cases`` (one
+    row per case; its ``t`` and ``target_px``, the same for every case, kept once), and the per-case codes of
+    ``summary``: ``failure``, ``outcome``, ``t_stop``, ``strict_failure``."""
+    return {
+        "t": traj["t"][0],
+        "object_pose": traj["object_pose"],
+        "robot_pose": traj["robot_pose"],
+        "est_state": traj["est_state"],
+        "true_state": traj["true_state"],
+        "cmd": traj["cmd"],
+        "robot_cmd": traj["robot_cmd"],
+        "contact": traj["contact"],
+        "failure": summary["failure"].astype(np.int32),
+        "outcome": summary["outcome"].astype(np.int32),
+        "t_stop": summary["t_stop"],
+        "strict_failure": summary["strict_failure"].astype(np.int32),
+        "valid": traj["valid"],
+        "features_px": traj["features_px"],
+        "marker_px": traj["marker_px"],
+        "object_vel": traj["object_vel"],
+        "vision_status": traj["vision_status"].astype(np.int32),
+        "target_px": traj["target_px"][0],
+    }
+
+
+def load_paper_run(run_dir: str | os.PathLike) -> tuple[dict[str, np.ndarray], dict]:
+    """The saved files of a ``pushvs reproduce-paper`` run: (the arrays of ``trajectories.npz``, ``summary.json``).
+
+    Raises:
+        RunDirError: a file missing or unreadable; the one-line message names it and the command that writes it.
+    """
+    out = Path(run_dir)
+    for name in PAPER_RUN_FILES:
+        if not (out / name).is_file():
+            raise RunDirError(f"{out / name}: no such file; `pushvs reproduce-paper --out {out}` writes it")
+    try:
+        with np.load(out / "trajectories.npz") as z:
+            arrays = {k: z[k] for k in z.files}
+        doc = json.loads((out / "summary.json").read_text())
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
+        raise RunDirError(
+            f"{out}: unreadable ({type(e).__name__}: {e}); `pushvs reproduce-paper --out {out}` rewrites it"
+        ) from None
+    return arrays, doc
+
+
 def reproduce_paper(cfg: Config, out_dir: str | os.PathLike, *, plot: bool = True, log=print) -> dict:
     """Run the config's cases (by default the paper's three pushes); write figures, summary.json, trajectories.npz."""
     out = Path(out_dir)
@@ -274,26 +329,7 @@ def reproduce_paper(cfg: Config, out_dir: str | os.PathLike, *, plot: bool = Tru
     ref = compare_plants(cfg, traj, log=log) if cfg.run.backend == "mjx" else None
 
     T = traj["t"].shape[1]
-    arrays = {
-        "t": traj["t"][0],
-        "object_pose": traj["object_pose"],
-        "robot_pose": traj["robot_pose"],
-        "est_state": traj["est_state"],
-        "true_state": traj["true_state"],
-        "cmd": traj["cmd"],
-        "robot_cmd": traj["robot_cmd"],
-        "contact": traj["contact"],
-        "failure": summary["failure"].astype(np.int32),
-        "outcome": summary["outcome"].astype(np.int32),
-        "t_stop": summary["t_stop"],
-        "strict_failure": summary["strict_failure"].astype(np.int32),
-        "valid": traj["valid"],
-        "features_px": traj["features_px"],
-        "marker_px": traj["marker_px"],
-        "object_vel": traj["object_vel"],
-        "vision_status": traj["vision_status"].astype(np.int32),
-        "target_px": traj["target_px"][0],
-    }
+    arrays = trajectory_arrays(traj, summary)
     if ref is not None:
         arrays.update(ideal_object_pose=ref["object_pose"], ideal_valid=ref["valid"])
     write_npz_atomic(out / "trajectories.npz", arrays, compressed=True)
@@ -316,14 +352,9 @@ def reproduce_paper(cfg: Config, out_dir: str | os.PathLike, *, plot: bool = Tru
         doc["ideal_reference"] = {k: ref[k] for k in ("cases", "max_path_distance_m", "max_distance_at_equal_times_m")}
     write_json_atomic(out / "summary.json", doc)
     if plot:
-        from ..viz.paper import plot_all  # lazy: matplotlib loads only when a figure is drawn
+        from ..viz.paper import plot_all, run_meta  # lazy: matplotlib loads only when a figure is drawn
 
-        meta = {
-            "box_size": list(cfg.object.size),
-            "case_names": [c.name for c in cfg.cases],
-            "failure_names": FAILURE_NAMES,
-            "image_size": (cfg.camera.width, cfg.camera.height),
-        }
+        meta = run_meta(doc, arrays)
         reference = (
             None if ref is None else {"object_pose": ref["object_pose"], "valid": ref["valid"], "label": "ideal plant, same law"}
         )

@@ -24,8 +24,10 @@ there.
 
 ``meta`` keys: ``box_size`` (3,) m, ``case_names``, ``failure_names``
 (``failure_names[code]``; code 0 means success), ``image_size`` (W, H) px,
-optional ``title`` (figure title; leave it out for paper figures) and
-optional ``length_scale`` (L in metres, see :func:`plot_states`).
+optional ``robot_radius`` m (the videos of ``viz.animate``), optional
+``title`` (figure title; leave it out for paper figures) and optional
+``length_scale`` (L in metres, see :func:`plot_states`).  :func:`run_meta`
+reads it from a ``pushvs reproduce-paper`` run's ``summary.json``.
 
 Figures are built with :class:`matplotlib.figure.Figure` directly, never
 through pyplot, so nothing is registered in pyplot's figure manager (no leak,
@@ -49,8 +51,9 @@ from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Polygon
 
-from ..failures import Outcome
-from .style import COLOURS, COLUMN_WIDTH_IN, LINE_STYLES, PAPER_RC, box_outline, save, style
+from ..failures import FAILURE_NAMES, Outcome
+from ..paper import BOX_SIZE, ROBOT_RADIUS
+from .style import COLOURS, COLUMN_WIDTH_IN, LINE_STYLES, PAPER_RC, TARGET_LINE, box_outline, save, style, target_patch
 
 __all__ = [
     "plot_all",
@@ -58,10 +61,41 @@ __all__ = [
     "plot_paths",
     "plot_speeds",
     "plot_states",
+    "run_meta",
 ]
 
 _LEGEND_MAX_CASES = 10
 _SUCCESS_WORDS = {"", "none", "ok", "success", "succeeded", "converged", "no failure", "reached"}
+
+
+# --------------------------------------------------------------------------- meta
+
+
+def run_meta(doc: Mapping, traj: Mapping) -> dict:
+    """The figures' ``meta`` of a ``pushvs reproduce-paper`` run from its ``summary.json`` (``doc``): the object's
+    size, robot radius and image size from its saved config, the case and failure names; the image size from
+    the trajectories' pixels where the summary has no camera (and the defaults of a missing config)."""
+    cfg = doc.get("config") or {}
+    camera = cfg.get("camera") or {}
+    names = [str(r["name"]) for r in doc.get("cases", [])]
+    return {
+        "box_size": list(cfg.get("object", {}).get("size", BOX_SIZE)),
+        "case_names": names if len(names) == _n_cases(traj) else [f"case{c}" for c in range(_n_cases(traj))],
+        "failure_names": list(doc.get("failure_names", FAILURE_NAMES)),
+        "image_size": (camera["width"], camera["height"]) if "width" in camera and "height" in camera else _image_extent(traj),
+        "robot_radius": float(cfg.get("robots", {}).get("radius", ROBOT_RADIUS)),
+    }
+
+
+def _image_extent(traj: Mapping) -> tuple[float, float]:
+    """(W, H) px: the largest u and v of the recorded pixels (features, markers, target), rounded up."""
+    pts = [np.asarray(traj[k], dtype=float).reshape(-1, 2) for k in ("features_px", "marker_px", "target_px") if k in traj]
+    allp = np.concatenate(pts) if pts else np.zeros((0, 2))
+    allp = allp[np.isfinite(allp).all(axis=1)]
+    if not allp.size:
+        return 640.0, 480.0
+    w, h = np.ceil(np.maximum(allp.max(axis=0), 1.0))
+    return float(w), float(h)
 
 
 # --------------------------------------------------------------------------- helpers
@@ -380,19 +414,7 @@ def plot_paths(
         _title(fig, meta)
 
         # Target box.
-        tgt = box_outline((0.0, 0.0, 0.0), size)
-        ax.add_patch(
-            Polygon(
-                tgt[:-1],
-                closed=True,
-                facecolor="none",
-                edgecolor="0.15",
-                linestyle=(0, (3.0, 1.5)),
-                linewidth=0.9,
-                hatch="////",
-                zorder=2,
-            )
-        )
+        ax.add_patch(target_patch(box_outline((0.0, 0.0, 0.0), size)[:-1]))
         ax.plot([0.0], [0.0], marker="+", color="0.15", markersize=6, markeredgewidth=0.9, zorder=3)
 
         handles = []
@@ -411,14 +433,7 @@ def plot_paths(
         key: list[Artist] = [
             Line2D([], [], color="0.2", linewidth=2.0 * wf, label="object centre of mass"),
             Line2D([], [], color="0.2", linewidth=0.6 * wf, label="pushing robots"),
-            Patch(
-                facecolor="none",
-                edgecolor="0.15",
-                linestyle=(0, (3.0, 1.5)),
-                hatch="////",
-                linewidth=0.9,
-                label="box at the target pose",
-            ),
+            Patch(facecolor="none", edgecolor="0.15", label="box at the target pose", **TARGET_LINE),
         ]
         if reference is not None:
             key.append(
@@ -689,18 +704,7 @@ def plot_camera_view(
         if tgt is not None:
             tgt = np.asarray(tgt, float)
             if np.isfinite(tgt).all() and tgt.shape[0] >= 2:
-                ax.add_patch(
-                    Polygon(
-                        tgt,
-                        closed=True,
-                        facecolor="none",
-                        edgecolor="0.1",
-                        linewidth=0.9,
-                        linestyle=(0, (3.0, 1.5)),
-                        hatch="////",
-                        zorder=2,
-                    )
-                )
+                ax.add_patch(target_patch(tgt, edgecolor="0.1"))
         for k, c in enumerate(idx):
             colour, ls = _look(k, n)
             f = _required_series(traj, "features_px", c)  # (T, N, 2)
@@ -735,9 +739,7 @@ def plot_camera_view(
         key: list[Artist] = [Line2D([], [], color="0.2", linewidth=1.8, label="centroid of the features")]
         if "marker_px" in traj and traj["marker_px"] is not None:
             key.append(Line2D([], [], color="0.2", linewidth=0.6, label="robot markers"))
-        key.append(
-            Patch(facecolor="none", edgecolor="0.1", linestyle=(0, (3.0, 1.5)), hatch="////", linewidth=0.9, label="target image")
-        )
+        key.append(Patch(facecolor="none", edgecolor="0.1", label="target image", **TARGET_LINE))
         _key_legend(ax, key)
         if n <= _LEGEND_MAX_CASES:
             _case_legend(fig, handles)

@@ -16,10 +16,23 @@ from typing import Any
 import matplotlib as mpl
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.patches import Polygon
 
 from ..geometry import box_corners
 
-__all__ = ["COLOURS", "COLUMN_WIDTH_IN", "LINE_STYLES", "PAPER_RC", "PNG_DPI", "box_outline", "save", "style"]
+__all__ = [
+    "COLOURS",
+    "COLUMN_WIDTH_IN",
+    "LINE_STYLES",
+    "PAPER_RC",
+    "PNG_DPI",
+    "TARGET_LINE",
+    "box_outline",
+    "polygon_outline",
+    "save",
+    "style",
+    "target_patch",
+]
 
 # One column of a two-column paper (IEEE: 3.5 in).
 COLUMN_WIDTH_IN = 3.5
@@ -121,9 +134,24 @@ def box_outline(pose, size) -> np.ndarray:
     rotation by θ.  Corners run CCW from the rear-left one; the first corner
     is repeated at the end.  A NaN pose gives NaN corners.
     """
+    return polygon_outline(pose, np.asarray(box_corners(np.asarray(size, dtype=float)), dtype=float))
+
+
+def polygon_outline(pose, vertices) -> np.ndarray:
+    """A body-frame polygon ``vertices`` (N, 2) m placed at ``pose`` = (x, y, θ): the closed (N + 1, 2) outline
+    in world metres (body → world the CCW rotation by θ; the first vertex repeated at the end)."""
     x, y, th = (float(v) for v in np.asarray(pose, dtype=float).reshape(-1)[:3])
-    body = np.asarray(box_corners(np.asarray(size, dtype=float)), dtype=float)
+    body = np.asarray(vertices, dtype=float)
     body = np.concatenate([body, body[:1]])
     c, s = math.cos(th), math.sin(th)
     rot = np.array([[c, -s], [s, c]])
     return body @ rot.T + np.array([x, y])
+
+
+# The target's outline (the object at the target pose, on the floor or in the target image): dashed, hatched.
+TARGET_LINE: dict[str, Any] = {"linestyle": (0, (3.0, 1.5)), "linewidth": 0.9, "hatch": "////"}
+
+
+def target_patch(vertices, edgecolor: str = "0.15") -> Polygon:
+    """The target's outline through ``vertices`` (N, 2) as an unfilled patch in the :data:`TARGET_LINE` style."""
+    return Polygon(np.asarray(vertices, dtype=float), closed=True, facecolor="none", edgecolor=edgecolor, zorder=2, **TARGET_LINE)
