@@ -68,6 +68,24 @@ def _reproduce(args) -> int:
     # reproduction uses the law for them unless the config or --set names a preset.
     cfg = _load(args, backend_presets=True)
     reproduce_paper(cfg, args.out, plot=not args.no_plots)
+    if args.animate:
+        from .viz.animate import animate_run
+
+        animate_run(args.out)
+    return 0
+
+
+def _animate(args) -> int:
+    from .viz.animate import AnimationError, animate_run
+
+    fmt = args.format or ("mp4" if str(args.out).lower().endswith(".mp4") else "gif")
+    try:
+        animate_run(
+            args.dir, case=args.case, out=args.out, fmt=fmt, fps=args.fps, every=args.every, progress=not args.no_progress
+        )
+    except AnimationError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
     return 0
 
 
@@ -255,6 +273,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--set", action="append", metavar="KEY=VALUE", help="override a config key, e.g. camera.eye=[6,-14,9] (repeatable)"
     )
     r.add_argument("--no-plots", action="store_true", help="skip the figures")
+    r.add_argument("--animate", action="store_true", help="also write a video of each case (GIF: pushvs animate OUT)")
     r.set_defaults(func=_reproduce)
 
     u = sub.add_parser(
@@ -364,6 +383,37 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--out", default=None, help="where to write the figures (default: DIR/figures)")
     q.add_argument("--kind", choices=FIGURE_KINDS, default=None, help="figure kind (default: the run's sweep.figures)")
     q.set_defaults(func=_plot)
+
+    a = sub.add_parser(
+        "animate",
+        help="a video of each push of a reproduce-paper run, from its saved files: the camera's image beside the top view",
+    )
+    a.add_argument("dir", help="a pushvs reproduce-paper output directory (summary.json, trajectories.npz)")
+    a.add_argument("--case", default=None, help="the case to draw, by name (default: every case, one video each)")
+    a.add_argument(
+        "--out", default=None, metavar="FILE", help="the video file, for one case (default: DIR/video_<case>.<format>)"
+    )
+    a.add_argument(
+        "--format",
+        choices=["gif", "mp4"],
+        default=None,
+        help="gif (Pillow) or mp4 (needs imageio-ffmpeg); default: --out's extension, else gif",
+    )
+    a.add_argument(
+        "--fps",
+        type=POSITIVE,
+        default=None,
+        help="frames per second (default: the video runs at 10 x real time; docs/results.md)",
+    )
+    a.add_argument(
+        "--every",
+        type=POSITIVE_INT,
+        default=None,
+        metavar="K",
+        help="keep every K-th recorded sample (default: the smallest K that keeps the default rate at 25 fps or fewer)",
+    )
+    a.add_argument("--no-progress", action="store_true", help="no progress bar")
+    a.set_defaults(func=_animate)
     return p
 
 
