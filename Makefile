@@ -10,6 +10,10 @@ $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[test]'
+	@# An environment made with mujoco 3.x: pip's upgrade to mujoco 4 (a meta-package over mujoco-core)
+	@# removes files that mujoco-core had just installed; reinstalling mujoco-core at the pinned version repairs it.
+	$(PY) -c "import mujoco" 2>/dev/null || $(PY) -m pip install -q --force-reinstall --no-deps \
+	  "mujoco-core==$$($(PY) -c 'import importlib.metadata as m; print(m.version("mujoco"))')"
 	touch $(STAMP)
 
 setup: $(STAMP)
