@@ -81,7 +81,14 @@ def _animate(args) -> int:
     fmt = args.format or ("mp4" if str(args.out).lower().endswith(".mp4") else "gif")
     try:
         animate_run(
-            args.dir, case=args.case, out=args.out, fmt=fmt, fps=args.fps, every=args.every, progress=not args.no_progress
+            args.dir,
+            case=args.case,
+            out=args.out,
+            fmt=fmt,
+            fps=args.fps,
+            every=args.every,
+            full_image=args.full_image,
+            progress=not args.no_progress,
         )
     except AnimationError as e:
         print(f"error: {e}", file=sys.stderr)
@@ -411,6 +418,11 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         metavar="K",
         help="keep every K-th recorded sample (default: the smallest K that keeps the default rate at 25 fps or fewer)",
+    )
+    a.add_argument(
+        "--full-image",
+        action="store_true",
+        help="show the whole camera image (default: the part where the object, the markers and the target are)",
     )
     a.add_argument("--no-progress", action="store_true", help="no progress bar")
     a.set_defaults(func=_animate)

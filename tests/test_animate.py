@@ -13,7 +13,7 @@ from pushvs_jax.failures import FAILURE_NAMES, Outcome
 from pushvs_jax.loop.settings import Trajectory
 from pushvs_jax.study.config import config_to_dict, load_config
 from pushvs_jax.study.experiment import trajectory_arrays
-from pushvs_jax.viz.animate import convex_hull, frame_indices, video_rate
+from pushvs_jax.viz.animate import convex_hull, frame_indices, image_window, video_rate
 
 T, DT = 23, 0.2  # samples at the paper's 5 Hz
 STOP = 12  # case1 stops running after sample 11
@@ -146,3 +146,16 @@ def test_mp4_where_imageio_ffmpeg_is_installed(run_dir):
     assert main(["animate", str(run_dir), "--case", "near", "--every", "5", "--no-progress", "--out", str(out)]) == 0
     assert out.stat().st_size > 1000 and out.read_bytes()[4:8] == b"ftyp"
     assert not out.with_name("near.mp4.tmp").exists()
+
+
+def test_the_camera_panel_shows_the_part_of_the_image_where_things_are():
+    W, H = 1280.0, 960.0
+    feats = np.array([[[600.0, 400.0], [640.0, 400.0], [640.0, 430.0], [600.0, 430.0]]] * 3)[None]
+    traj = {"features_px": feats, "marker_px": np.full((1, 3, 2, 2, 2), 420.0), "target_px": feats[0, 0] - 50.0}
+    u0, u1, v0, v1 = image_window(traj, 0, np.arange(3), W, H)
+    pts = np.concatenate([feats.reshape(-1, 2), traj["target_px"], [[420.0, 420.0]]])
+    assert u0 <= pts[:, 0].min() and pts[:, 0].max() <= u1 and v0 <= pts[:, 1].min() and pts[:, 1].max() <= v1
+    assert (u1 - u0) / (v1 - v0) == pytest.approx(W / H) and u1 - u0 < W / 2
+    assert 0.0 <= u0 and u1 <= W and 0.0 <= v0 and v1 <= H
+    spread = dict(traj, target_px=np.array([[5.0, 5.0], [1270.0, 950.0], [5.0, 950.0], [1270.0, 5.0]]))
+    assert image_window(spread, 0, np.arange(3), W, H) == (0.0, W, 0.0, H)  # as large as the image: all of it

@@ -50,6 +50,7 @@ __all__ = [
     "animate_run",
     "convex_hull",
     "frame_indices",
+    "image_window",
     "object_vertices",
     "require_encoder",
     "video_rate",
@@ -62,6 +63,7 @@ FORMATS = ("gif", "mp4")
 DPI = 100
 PANEL_IN = 3.4  # height of the two panels (in)
 MP4_HINT = "pip install imageio-ffmpeg"
+ZOOM_MARGIN = 0.25  # the zoomed camera panel: what it draws, plus this fraction of its size on each side
 
 _OBJECT, _ROBOTS = COLOURS[0], (COLOURS[1], COLOURS[2])
 
@@ -157,6 +159,29 @@ def _floor_extent(traj: Mapping, c: int, idx: np.ndarray, vertices: np.ndarray, 
     return lo - pad, hi + pad
 
 
+def image_window(traj: Mapping, c: int, idx: np.ndarray, W: float, H: float, margin: float = ZOOM_MARGIN):
+    """The part of the W x H image the camera panel shows: (u0, u1, v0, v1) px.
+
+    Everything the video draws there (the features, the markers and the target over the samples ``idx``), grown
+    by ``margin`` of its size on each side and widened to the image's aspect ratio, so that the panel keeps its
+    shape; the whole image where that is larger or nothing is recorded."""
+    pts = [np.asarray(traj["target_px"], dtype=float).reshape(-1, 2)] if "target_px" in traj else []
+    for key in ("features_px", "marker_px"):
+        if key in traj:
+            pts.append(np.asarray(traj[key][c], dtype=float)[idx].reshape(-1, 2))
+    p = np.concatenate(pts) if pts else np.zeros((0, 2))
+    p = p[np.all(np.isfinite(p), axis=1)]
+    if not len(p):
+        return 0.0, W, 0.0, H
+    lo, hi = p.min(0), p.max(0)
+    centre, half = (lo + hi) / 2, np.maximum((hi - lo) / 2 * (1 + 2 * margin), 10.0)
+    half = np.maximum(half, half[::-1] * np.array([W / H, H / W]))  # the image's aspect ratio
+    if half[0] >= W / 2 or half[1] >= H / 2:
+        return 0.0, W, 0.0, H
+    centre = np.clip(centre, half, np.array([W, H]) - half)  # inside the image
+    return centre[0] - half[0], centre[0] + half[0], centre[1] - half[1], centre[1] + half[1]
+
+
 def _num(v: float, fmt: str) -> str:
     """v in ``fmt`` with a true minus sign, no "-0.0", and a dash for NaN (a frame without a state)."""
     if not math.isfinite(v):
@@ -168,7 +193,7 @@ def _num(v: float, fmt: str) -> str:
 class _CaseFrames:
     """The figure of one case's video; :meth:`draw` renders the frame of sample i as an (H, W, 3) uint8 array."""
 
-    def __init__(self, traj: Mapping, meta: Mapping, c: int, idx: np.ndarray, outcome: str) -> None:
+    def __init__(self, traj: Mapping, meta: Mapping, c: int, idx: np.ndarray, outcome: str, full_image: bool = False) -> None:
         self.traj, self.c, self.last = traj, c, int(idx[-1])
         self.name = str(meta["case_names"][c])
         self.outcome = outcome
@@ -183,20 +208,23 @@ class _CaseFrames:
         self.fig = Figure(figsize=tuple(size_px / DPI), dpi=DPI, layout="constrained")
         self.canvas = FigureCanvasAgg(self.fig)
         cam, floor = self.fig.subplots(1, 2, width_ratios=[PANEL_IN * W / H, floor_w])
-        self._image_panel(cam, W, H)
+        window = (0.0, W, 0.0, H) if full_image else image_window(traj, c, idx, W, H)
+        self._image_panel(cam, window, (W, H))
         self._floor_panel(floor, lo, hi)
         self.title = self.fig.suptitle(self.name)
         self._legend()
         self.canvas.draw()
         self.fig.set_layout_engine("none")  # laid out once: the frames differ only in their data
 
-    def _image_panel(self, ax, W: float, H: float) -> None:
-        ax.set_xlim(0.0, W)
-        ax.set_ylim(H, 0.0)  # image rows grow downwards
+    def _image_panel(self, ax, window: tuple[float, float, float, float], size: tuple[float, float]) -> None:
+        u0, u1, v0, v1 = window
+        ax.set_xlim(u0, u1)
+        ax.set_ylim(v1, v0)  # image rows grow downwards
         ax.set_aspect("equal", adjustable="box")
         ax.set_xlabel("$u$ (px)")
         ax.set_ylabel("$v$ (px)")
-        ax.set_title("camera image", fontsize=8)
+        whole = (u0, u1, v0, v1) == (0.0, size[0], 0.0, size[1])
+        ax.set_title("camera image" if whole else f"camera image (part of its {size[0]:.0f} x {size[1]:.0f} px)", fontsize=8)
         if "target_px" in self.traj:
             ax.add_patch(target_patch(convex_hull(np.asarray(self.traj["target_px"], dtype=float)), edgecolor="0.1"))
         self.feat_poly = ax.add_patch(
@@ -386,6 +414,7 @@ def animate_run(
     fmt: str = "gif",
     fps: float | None = None,
     every: int | None = None,
+    full_image: bool = False,
     progress: bool = True,
     log=print,
 ) -> list[Path]:
@@ -397,6 +426,8 @@ def animate_run(
         out: the file (only when one video is made; default ``run_dir/video_<case>.<fmt>``).
         fmt: ``"gif"`` (Pillow) or ``"mp4"`` (needs imageio-ffmpeg).
         fps, every: frames per second and the samples kept (defaults: :func:`video_rate`).
+        full_image: the camera panel shows the whole image (default: the part where the object, the robots' markers
+            and the target are, :func:`image_window`).
         progress: a progress bar per video on stderr.
         log: where the written files are reported.
 
@@ -426,7 +457,7 @@ def animate_run(
             path = Path(out) if out is not None else Path(run_dir) / f"video_{name}.{fmt}"
             path.parent.mkdir(parents=True, exist_ok=True)
             outcome = outcome_text(rows[c]) if c < len(rows) else ""
-            _write_video(_CaseFrames(traj, meta, c, idx, outcome), idx, path, fmt, fps, progress)
+            _write_video(_CaseFrames(traj, meta, c, idx, outcome, full_image), idx, path, fmt, fps, progress)
             log(f"wrote {path} ({len(idx)} frames at {fps:.3g} fps, {path.stat().st_size / 1e3:.0f} kB)")
             written.append(path)
     return written
