@@ -783,6 +783,15 @@ def summarise(c: FrameCarry, plant: Plant, model: ControllerModel, rho0, setting
     )
 
 
+def batched_like(tree, ref: jax.Array):
+    """``tree`` unchanged, bit for bit, but under ``vmap`` batched wherever ``ref`` is: a ``where`` whose two
+    branches are the same leaf.  For the scan's initial carry: constants in it (zeros, flags) are otherwise
+    unbatched, and the scan's batching rule then traces the whole frame a second time once it finds the frame
+    makes them batched (about 20 % of the MJX loop's tracing; the ideal plant's carry is batched already)."""
+    tie = jnp.isfinite(jnp.ravel(ref)[0])
+    return jax.tree.map(lambda x: jnp.where(tie, x, x), tree)
+
+
 def _scan_frames(step, carry0: FrameCarry, keys, settings: LoopSettings):
     """Run every frame: (last carry, records decimated by ``record_every`` or None, smooth signals or None)."""
     R = settings.record_every
@@ -824,7 +833,7 @@ def rollout(params: RolloutParams, settings: LoopSettings) -> RolloutOutput:
         model, rect, contacts = initial_view(p, settings, see, (k_target, k_calib, k0), dtype)
         plant = get_plant(settings.backend)(p, settings, p.start, model.delta, contacts.pp, contacts.faces)
         rho0 = jnp.sqrt(jnp.sum(p.start[:2] ** 2))
-        carry0 = initial_carry(p, model, rect, plant, dtype)
+        carry0 = batched_like(initial_carry(p, model, rect, plant, dtype), p.start)
         keys = jax.random.split(k_run, settings.n_frames)
         step = functools.partial(frame_step, see=see, model=model, plant=plant, p=p, rho0=rho0, settings=settings)
         carry, recs, sig = _scan_frames(step, carry0, keys, settings)
