@@ -787,7 +787,8 @@ def batched_like(tree, ref: jax.Array):
     """``tree`` unchanged, bit for bit, but under ``vmap`` batched wherever ``ref`` is: a ``where`` whose two
     branches are the same leaf.  For the scan's initial carry: constants in it (zeros, flags) are otherwise
     unbatched, and the scan's batching rule then traces the whole frame a second time once it finds the frame
-    makes them batched (about 20 % of the MJX loop's tracing; the ideal plant's carry is batched already)."""
+    makes them batched (on a 2-core CPU: the MJX loop's tracing 10.4-11.2 s without, 9.3 s with it,
+    `benchmarks/trace_time.py`; the ideal plant's carry is batched already)."""
     tie = jnp.isfinite(jnp.ravel(ref)[0])
     return jax.tree.map(lambda x: jnp.where(tie, x, x), tree)
 

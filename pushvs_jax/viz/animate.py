@@ -38,7 +38,7 @@ from tqdm import tqdm
 from ..geometry import box_corners
 from ..study.experiment import load_paper_run, outcome_text
 from ..study.io import write_atomic
-from .paper import run_meta
+from .paper import recorded_pixels, run_meta
 from .style import COLOURS, TARGET_LINE, polygon_outline, style, target_patch
 
 __all__ = [
@@ -165,12 +165,7 @@ def image_window(traj: Mapping, c: int, idx: np.ndarray, W: float, H: float, mar
     Everything the video draws there (the features, the markers and the target over the samples ``idx``), grown
     by ``margin`` of its size on each side and widened to the image's aspect ratio, so that the panel keeps its
     shape; the whole image where that is larger or nothing is recorded."""
-    pts = [np.asarray(traj["target_px"], dtype=float).reshape(-1, 2)] if "target_px" in traj else []
-    for key in ("features_px", "marker_px"):
-        if key in traj:
-            pts.append(np.asarray(traj[key][c], dtype=float)[idx].reshape(-1, 2))
-    p = np.concatenate(pts) if pts else np.zeros((0, 2))
-    p = p[np.all(np.isfinite(p), axis=1)]
+    p = recorded_pixels(traj, c, idx)
     if not len(p):
         return 0.0, W, 0.0, H
     lo, hi = p.min(0), p.max(0)

@@ -61,6 +61,7 @@ __all__ = [
     "plot_paths",
     "plot_speeds",
     "plot_states",
+    "recorded_pixels",
     "run_meta",
 ]
 
@@ -87,11 +88,22 @@ def run_meta(doc: Mapping, traj: Mapping) -> dict:
     }
 
 
+def recorded_pixels(traj: Mapping, c: int | None = None, idx: np.ndarray | None = None) -> np.ndarray:
+    """(M, 2) px: the finite image points a run recorded (the features, the markers and the target image), of
+    every case or of case ``c`` only, at every sample or at the samples ``idx`` only."""
+    pts = [np.asarray(traj["target_px"], dtype=float).reshape(-1, 2)] if "target_px" in traj else []
+    for key in ("features_px", "marker_px"):
+        if key in traj:
+            a = np.asarray(traj[key], dtype=float)  # (C, T, ...): cases, then samples
+            a = a if c is None else a[c : c + 1]
+            pts.append((a if idx is None else a[:, idx]).reshape(-1, 2))
+    allp = np.concatenate(pts) if pts else np.zeros((0, 2))
+    return allp[np.isfinite(allp).all(axis=1)]
+
+
 def _image_extent(traj: Mapping) -> tuple[float, float]:
     """(W, H) px: the largest u and v of the recorded pixels (features, markers, target), rounded up."""
-    pts = [np.asarray(traj[k], dtype=float).reshape(-1, 2) for k in ("features_px", "marker_px", "target_px") if k in traj]
-    allp = np.concatenate(pts) if pts else np.zeros((0, 2))
-    allp = allp[np.isfinite(allp).all(axis=1)]
+    allp = recorded_pixels(traj)
     if not allp.size:
         return 640.0, 480.0
     w, h = np.ceil(np.maximum(allp.max(axis=0), 1.0))
