@@ -308,3 +308,42 @@ def test_results_of_the_older_format_still_plot(kind, tmp_path):
         assert "stopped_rate" not in r and "strict_success_rate" not in r
     assert "no `outcome` field" in (tmp_path / "summary.md").read_text()
     assert any("no `outcome` field" in line for line in logged)
+
+
+def test_per_cell_reductions_equal_the_per_cell_numpy_calls():
+    from pushvs_jax.viz.cells import cell_class_fractions, cell_mean, cell_median, cell_mode
+
+    rng = np.random.default_rng(3)
+    n = 400
+    values = rng.normal(size=n)
+    values[rng.uniform(size=n) < 0.2] = np.nan  # non-finite values are left out of the median
+    values[:7] = np.inf
+    keys = rng.choice([0, 3, 6, 8], n)
+    cls = rng.choice(len(CLASS_NAMES), n)
+    flags = rng.uniform(size=n) < 0.4
+    # a 3 x 5 grid with cells of 0 (empty), 1, an even and an odd count, and one of non-finite values only
+    owner = rng.integers(0, 15, n)
+    owner[owner == 4] = 5
+    owner[:7] = 9
+    owner[(owner == 9) & np.isfinite(values)] = 10
+    cells = [[np.flatnonzero(owner == j * 5 + i) for i in range(5)] for j in range(3)]
+    sizes = {len(idx) for row in cells for idx in row}
+    assert 0 in sizes and any(s % 2 == 0 and s > 0 for s in sizes) and any(s % 2 for s in sizes)
+
+    def each(fn):
+        return np.array([[fn(idx) if len(idx) else np.nan for idx in row] for row in cells])
+
+    def median(idx):
+        e = values[idx][np.isfinite(values[idx])]
+        return np.median(e) if len(e) else np.nan
+
+    def mode(idx):
+        codes, counts = np.unique(keys[idx], return_counts=True)
+        return codes[np.argmax(counts)]
+
+    np.testing.assert_array_equal(cell_median(values, cells), each(median))
+    assert np.isnan(cell_median(values, cells)[0, 4]) and np.isnan(cell_median(values, cells)[1, 4])  # empty; inf only
+    np.testing.assert_array_equal(cell_mean(flags, cells), each(lambda idx: np.mean(flags[idx])))
+    np.testing.assert_array_equal(cell_mode(keys, cells), each(mode))
+    want = np.array([[class_fractions(cls[idx]) for idx in row] for row in cells])
+    np.testing.assert_array_equal(cell_class_fractions(cls, cells), want)

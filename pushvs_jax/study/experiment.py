@@ -63,11 +63,18 @@ class BackendUnavailable(RuntimeError):
 VISION_STATUS_NAMES = code_names(VisionStatus)
 
 
+@jax.jit
+def _rear_pushing_points(polygon, mu_c, width_fraction):
+    # one compiled call: op by op, pushing_points compiles about 130 small programs (3 s on a CPU, for each
+    # figure that needs (23)-(26))
+    return pushing_points(polygon, 0.0, mu_c, width_fraction=width_fraction)
+
+
 def condition_scales(cfg: Config) -> tuple[float, float]:
     """(L, r_bar): the object's size L = sqrt(width x depth) (m) and the pushing points' distance
     from G in units of L, for a push along the rear face's normal; the inputs of (23)-(26)."""
     L = math.sqrt(cfg.object.size[0] * cfg.object.size[1])
-    pp = pushing_points(box_corners(cfg.object.size), 0.0, cfg.object.mu_c, width_fraction=cfg.robots.offset_fraction)
+    pp = _rear_pushing_points(box_corners(cfg.object.size), cfg.object.mu_c, cfg.robots.offset_fraction)
     return L, float(jnp.sqrt(jnp.sum(pp.r[0] ** 2))) / L
 
 

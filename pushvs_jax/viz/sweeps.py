@@ -60,6 +60,7 @@ from ..study.build import camera_from_config, gains_from_config
 from ..study.config import FIGURE_KINDS, config_from_dict
 from ..study.experiment import condition_scales
 from ..study.sweep import STUDY, load_study
+from .cells import cell_class_fractions, cell_mean, cell_median, cell_mode
 from .classes import (
     CLASS_COLOURS,
     CLASS_LABELS,
@@ -156,23 +157,14 @@ def _cells(res, xkey, ykey, mask=None):
     return xs, ys, cells
 
 
-def _reduce(res, cells, fn):
-    return np.array([[fn(res, idx) if len(idx) else np.nan for idx in row] for row in cells], float)
-
-
-def _success(res, idx):
-    return float(np.mean(res["converged"][idx]))
-
-
-def _mode(keys, idx):
-    codes, counts = np.unique(keys[idx], return_counts=True)
-    return float(codes[np.argmax(counts)])
-
-
 def _median_err(res, idx):
     e = np.asarray(res["final_pos_err"][idx], float)
     e = e[np.isfinite(e)]
     return float(np.median(e)) if len(e) else np.nan
+
+
+def _ori_deg(res) -> np.ndarray:
+    return np.degrees(np.abs(np.asarray(res["final_ori_err"], float)))
 
 
 def _median_ori_deg(res, idx):
@@ -228,7 +220,7 @@ def _outcome_map(ax, res, xkey, ykey, mask):
     """The dominant outcome of each cell: the most frequent failure code, converged or stopped outside tolerance."""
     xs, ys, cells = _cells(res, xkey, ykey, mask)
     keys = outcome_keys(res)
-    codes = _reduce(res, cells, lambda _res, idx: _mode(keys, idx))
+    codes = cell_mode(keys, cells)
     cmap = ListedColormap(_MAP_COLOURS)
     norm = BoundaryNorm(np.arange(len(_MAP_COLOURS) + 1) - 0.5, cmap.N)
     lw = _cell_lines(xs, ys, 0.3)
@@ -283,7 +275,7 @@ def _class_map(ax, res, cls, xkey, ykey, mask):
 
     Returns (xs, ys, fractions (len(ys), len(xs), len(CLASS_NAMES))), NaN for an empty cell."""
     xs, ys, cells = _cells(res, xkey, ykey, mask)
-    fr = np.array([[class_fractions(cls[idx]) for idx in row] for row in cells], float)
+    fr = cell_class_fractions(cls, cells)
     ex, ey = _edges(xs), _edges(ys)
     centres = (np.arange(_SUB) + 0.5) / _SUB
     cum = np.cumsum(np.nan_to_num(fr), axis=-1)
@@ -339,7 +331,7 @@ def _error_maps(axs_pos, axs_ori, panels, xkey, ykey, cfg):
     grids = []
     for p in panels:
         xs, ys, cells = _cells(p.res, xkey, ykey, p.mask)
-        grids.append((xs, ys, _reduce(p.res, cells, _median_err), _reduce(p.res, cells, _median_ori_deg)))
+        grids.append((xs, ys, cell_median(p.res["final_pos_err"], cells), cell_median(_ori_deg(p.res), cells)))
     norms = (_log_norm([g[2] for g in grids], 1e-4), _log_norm([g[3] for g in grids], 1e-3))
     meshes = [None, None]
     for (xs, ys, pos, ori), a_pos, a_ori in zip(grids, axs_pos, axs_ori, strict=True):
@@ -569,7 +561,7 @@ def _camera(studies, cfg):
         cls = rollout_classes(res)
         masks = [np.isclose(res["camera.focal_px"], f) if "camera.focal_px" in res else None for f in focals]
         ori_norm = _log_norm(
-            [_reduce(res, _cells(res, "camera.eye.z", "camera.target.y", m)[2], _median_ori_deg) for m in masks], 1e-3
+            [cell_median(_ori_deg(res), _cells(res, "camera.eye.z", "camera.target.y", m)[2]) for m in masks], 1e-3
         )
         with style():
             fig = Figure(figsize=(COLUMN_WIDTH_IN * 0.9 * len(focals) + 0.8, 6.8), layout="constrained")
@@ -577,9 +569,9 @@ def _camera(studies, cfg):
             for c, f in enumerate(focals):
                 mask = masks[c]
                 xs, ys, cells = _cells(res, "camera.eye.z", "camera.target.y", mask)
-                succ = _reduce(res, cells, _success)
-                err = _reduce(res, cells, _median_err)
-                ori = _reduce(res, cells, _median_ori_deg)
+                succ = cell_mean(res["converged"], cells)
+                err = cell_median(res["final_pos_err"], cells)
+                ori = cell_median(_ori_deg(res), cells)
                 m0 = axs[0, c].pcolormesh(_edges(xs), _edges(ys), succ, cmap="viridis", vmin=0, vmax=1)
                 m1 = axs[1, c].pcolormesh(
                     _edges(xs),
@@ -722,7 +714,7 @@ def _gains(studies, cfg):
                 ax = axs[c]
                 mask = np.isclose(res["gains.k_rho"], kr) if "gains.k_rho" in res else None
                 xs, ys, cells = _cells(res, "gains.k_alpha", "gains.k_phi", mask)
-                succ = _reduce(res, cells, _success)
+                succ = cell_mean(res["converged"], cells)
                 mesh = ax.pcolormesh(_edges(xs), _edges(ys), succ, cmap="viridis", vmin=0, vmax=1)
                 fa = np.linspace(*_edges(xs)[[0, -1]], 200)
                 fp = np.linspace(*_edges(ys)[[0, -1]], 200)
@@ -1154,7 +1146,10 @@ def plot_results(studies: dict, cfg, fig_dir, kind: str | None = None, log=print
     kind = kind or cfg.sweep.figures
     if kind not in _KINDS:
         raise ValueError(f"unknown figure kind {kind!r} (known: {', '.join(_KINDS)})")
-    figs, rows, maps = _KINDS[kind](studies, cfg)
+    # The figures' few JAX calls (the pushing points and margins of (23)-(26), a projection) run on the host:
+    # op by op on a GPU each op is a kernel compile and a launch, seconds in all, for a handful of numbers.
+    with jax.default_device(jax.local_devices(backend="cpu")[0]):
+        figs, rows, maps = _KINDS[kind](studies, cfg)
     fig_dir = Path(fig_dir)
     paths = []
     for fig, name in figs:
