@@ -18,6 +18,11 @@ in short slices, where signals are delivered at once:
   the interpreter's teardown, which can crash while an abandoned XLA call
   is still running in another thread.  The ``pushvs`` command ends that way
   after an interrupt or a stall.
+* ``on_host()`` is a context in which JAX's eager calls run on the host's CPU
+  device: the few numbers of a config check or a figure (a projection, the
+  pushing points of (23)-(26)), which op by op on a GPU cost a kernel compile
+  and a launch per operation.  Arrays made there are not committed to the CPU:
+  a compiled call on the GPU takes them as any input.
 
 Signal handlers can only be set in the main thread: called from another
 thread, ``protected_write`` is a plain context and ``call_with_limit`` waits
@@ -43,6 +48,7 @@ __all__ = [
     "call_with_limit",
     "exit_now",
     "jaxlib_lapack_deadlock",
+    "on_host",
     "protected_write",
     "wait_for_writes",
 ]
@@ -55,6 +61,13 @@ INTERRUPT_EXIT = 130  # exit status after Ctrl-C (128 + SIGINT), as shells repor
 _WAIT_SLICE_S = 0.2
 _writes = threading.Condition()  # guards _active_writes: protected writes in progress, in any thread
 _active_writes = 0
+
+
+def on_host() -> contextlib.AbstractContextManager:
+    """A context that runs JAX's eager calls on the host's CPU device (the module docstring says why)."""
+    import jax
+
+    return jax.default_device(jax.local_devices(backend="cpu")[0])
 
 
 class Stalled(RuntimeError):

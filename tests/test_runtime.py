@@ -165,3 +165,16 @@ def test_importing_the_package_starts_no_jax_backend():
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT,
                        env={k: v for k, v in os.environ.items() if k != "XLA_FLAGS"})
     assert r.returncode == 0 and r.stdout.strip() == "3", (r.stdout, r.stderr)
+
+
+def test_on_host_runs_eager_calls_on_the_cpu_without_committing_their_arrays():
+    import jax
+    import jax.numpy as jnp
+
+    from pushvs_jax.runtime import on_host
+
+    with on_host():
+        x = jnp.arange(3.0) * 2.0
+    assert {d.platform for d in x.devices()} == {"cpu"}
+    assert x.committed is False  # a compiled call on any device may take it as an input
+    np.testing.assert_array_equal(np.asarray(jax.jit(lambda v: v + 1.0)(x)), [1.0, 3.0, 5.0])

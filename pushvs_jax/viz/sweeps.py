@@ -55,6 +55,7 @@ from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 from ..control import Gains, condition_margins
 from ..failures import FAILURE_NAMES, Failure
 from ..geometry import box_corners
+from ..runtime import on_host
 from ..sim.camera import project
 from ..study.build import camera_from_config, gains_from_config
 from ..study.config import FIGURE_KINDS, config_from_dict
@@ -1146,9 +1147,7 @@ def plot_results(studies: dict, cfg, fig_dir, kind: str | None = None, log=print
     kind = kind or cfg.sweep.figures
     if kind not in _KINDS:
         raise ValueError(f"unknown figure kind {kind!r} (known: {', '.join(_KINDS)})")
-    # The figures' few JAX calls (the pushing points and margins of (23)-(26), a projection) run on the host:
-    # op by op on a GPU each op is a kernel compile and a launch, seconds in all, for a handful of numbers.
-    with jax.default_device(jax.local_devices(backend="cpu")[0]):
+    with on_host():  # the figures' few eager JAX calls (the pushing points and margins of (23)-(26), a projection)
         figs, rows, maps = _KINDS[kind](studies, cfg)
     fig_dir = Path(fig_dir)
     paths = []

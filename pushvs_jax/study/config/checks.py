@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, cast
 import numpy as np
 
 from ...geometry import box_corners
+from ...runtime import on_host
 from .errors import ConfigError, Invalid, g
 
 if TYPE_CHECKING:
@@ -55,7 +56,8 @@ def check_camera_sees(cfg: Config, *, file: str = "<config>") -> None:
     from .axes import check_scene
     from .schema import SWEEP_FIELDS, CameraConfig
 
-    reason = _unseen(cfg, cfg.camera, cfg.object)
+    with on_host():  # about 100 eager operations: on a GPU each would be a kernel compile
+        reason = _unseen(cfg, cfg.camera, cfg.object)
     if reason:
         raise ConfigError(file, "camera", reason, ("camera.eye", "camera.target", "camera.focal_px", "cases"))
 
@@ -67,7 +69,8 @@ def check_camera_sees(cfg: Config, *, file: str = "<config>") -> None:
     full = dict(cfg.sweep.full).get("axes", ())
     for prefix, axes in (("sweep.axes", cfg.sweep.axes), ("sweep.full.axes", full)):
         try:
-            check_scene(cfg, axes, SWEEP_FIELDS, prefix, scene)
+            with on_host():
+                check_scene(cfg, axes, SWEEP_FIELDS, prefix, scene)
         except Invalid as e:
             raise ConfigError(file, e.key, e.reason, ("camera",)) from None
 
