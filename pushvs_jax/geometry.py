@@ -12,6 +12,8 @@ control and sim may all import it without the controller seeing the world.
 
 from __future__ import annotations
 
+import math
+
 import jax
 import jax.numpy as jnp
 
@@ -85,3 +87,76 @@ def polar_state(pose, delta=0.0) -> jax.Array:
     rho = jnp.sqrt(jnp.sum(pose[:2] ** 2))
     beta = jnp.arctan2(pose[0], -pose[1])
     return jnp.stack([rho, wrap(pose[2] + delta - beta), wrap(pose[2])])
+
+
+# --------------------------------------------------------------------------- convex prisms (plain Python: config time)
+
+
+def polygon_area_centroid(vertices) -> tuple[float, tuple[float, float]]:
+    """Signed area (> 0 counter-clockwise) and area centroid of a simple polygon (N, 2), by the shoelace sums."""
+    pts = [(float(x), float(y)) for x, y in vertices]
+    a = cx = cy = 0.0
+    for (x0, y0), (x1, y1) in zip(pts, pts[1:] + pts[:1], strict=True):
+        cross = x0 * y1 - x1 * y0
+        a += cross
+        cx += (x0 + x1) * cross
+        cy += (y0 + y1) * cross
+    a *= 0.5
+    if a == 0.0:
+        return 0.0, (0.0, 0.0)
+    return a, (cx / (6.0 * a), cy / (6.0 * a))
+
+
+def polygon_problem(vertices, *, rel_tol: float = 1e-9) -> str | None:
+    """Why ``vertices`` is not a convex polygon given counter-clockwise, or None.
+
+    Refused: fewer than 3 vertices, a vertex that is not a pair of finite numbers, zero area, repeated or
+    collinear consecutive vertices (a turn of zero), a clockwise order, a reflex vertex (non-convex) and a
+    polygon that winds more than once (a star: every turn to the left, yet self-intersecting).
+    """
+    try:
+        pts = [(float(v[0]), float(v[1])) for v in vertices if len(v) == 2]
+    except (TypeError, ValueError, IndexError):
+        return "each vertex must be a pair [x, y] of numbers (m)"
+    if len(pts) != len(vertices):
+        return "each vertex must be a pair [x, y] of numbers (m)"
+    if not all(math.isfinite(c) for p in pts for c in p):
+        return "every coordinate must be finite"
+    n = len(pts)
+    if n < 3:
+        return f"a polygon needs at least 3 vertices, got {n}"
+    area, _ = polygon_area_centroid(pts)
+    scale = max(max(abs(c) for p in pts for c in p), 1e-300)
+    (ax, ay) = pts[0]
+    spread = max(math.hypot(x - ax, y - ay) for x, y in pts)
+    if spread <= rel_tol * scale or all(
+        abs((x1 - ax) * (y2 - ay) - (y1 - ay) * (x2 - ax)) <= rel_tol * spread * spread for (x1, y1) in pts for (x2, y2) in pts
+    ):
+        return "the polygon has zero area (its vertices are collinear or repeated)"
+    turns, angle = [], 0.0
+    for i in range(n):
+        (x0, y0), (x1, y1), (x2, y2) = pts[i - 1], pts[i], pts[(i + 1) % n]
+        ux, uy, vx, vy = x1 - x0, y1 - y0, x2 - x1, y2 - y1
+        if math.hypot(ux, uy) <= rel_tol * scale or math.hypot(vx, vy) <= rel_tol * scale:
+            return f"vertex {i} repeats its neighbour"
+        cross, dot = ux * vy - uy * vx, ux * vx + uy * vy
+        if abs(cross) <= rel_tol * math.hypot(ux, uy) * math.hypot(vx, vy):
+            return f"vertex {i} lies on the line of its neighbours (a turn of zero): leave it out"
+        turns.append(cross)
+        angle += math.atan2(cross, dot)
+    if all(t < 0 for t in turns):
+        return "the vertices run clockwise: give them counter-clockwise (reverse the list)"
+    if abs(angle) < math.pi:  # the turns cancel: the boundary crosses itself (a bow tie)
+        return "the polygon intersects itself (its edges cross)"
+    if any(t < 0 for t in turns):
+        bad = [i for i, t in enumerate(turns) if (t < 0) == (area > 0)]
+        return f"the polygon is not convex (reflex vertex {bad[0]})"
+    if angle > 2.0 * math.pi * (1.0 + 1e-6):
+        return f"the polygon intersects itself (it winds {angle / (2.0 * math.pi):.0f} times around its inside)"
+    return None
+
+
+def centred_polygon(vertices) -> tuple[tuple[float, float], ...]:
+    """The polygon's vertices relative to its area centroid G, the body frame's origin (the paper's G)."""
+    _, (cx, cy) = polygon_area_centroid(vertices)
+    return tuple((float(x) - cx, float(y) - cy) for x, y in vertices)

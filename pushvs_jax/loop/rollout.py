@@ -156,6 +156,12 @@ class TrueContacts(NamedTuple):
 
     pp: PushingPoints
     faces: object  # sim.ideal.Faces
+    delta: jax.Array  # the controller's motion direction in the body frame (``true_delta``)
+
+
+def true_delta(delta, settings: LoopSettings):
+    """The controller's motion direction ``delta`` (its object frame) in the true object's body frame."""
+    return delta + settings.frame_angle if settings.polygon else delta
 
 
 def make_eye(p: RolloutParams, settings: LoopSettings) -> Eye:
@@ -170,7 +176,9 @@ def make_eye(p: RolloutParams, settings: LoopSettings) -> Eye:
     """
 
     def see(pose, key):
-        px, vis = project(p.camera, object_features_world(pose, p.box, settings.feature_kind, settings.feature_count))
+        px, vis = project(
+            p.camera, object_features_world(pose, p.box, settings.feature_kind, settings.feature_count, settings.polygon)
+        )
         return add_pixel_noise(key, px, p.noise_px), vis
 
     return see
@@ -283,8 +291,9 @@ def initial_view(p: RolloutParams, settings: LoopSettings, see: Eye, keys, dtype
     delta, dir_ok = _choose(p, s0, poly_bar, settings, dtype)
     pp_bar = pushing_points(poly_bar, delta, p.mu_c, width_fraction=settings.offset_fraction)
     # The simulator puts the robots on the true object's boundary at the same pushing points.
-    poly_true = box_features(p.box, "corners")
-    pp_true = pushing_points(poly_true, delta, p.mu_c, width_fraction=settings.offset_fraction)
+    poly_true = jnp.asarray(settings.polygon, dtype) if settings.polygon else box_features(p.box, "corners")
+    delta_body = true_delta(delta, settings)
+    pp_true = pushing_points(poly_true, delta_body, p.mu_c, width_fraction=settings.offset_fraction)
     # The law's reference point on the object, P = G + r_cy d (motion frame, units of L): 0 is G.
     r_cy = jnp.mean(pp_bar.r[:, 1]) if settings.reference_point != ReferencePoint.CENTROID else jnp.zeros((), dtype)
     # "estimated": least-squares sums (sum u dphi, sum dphi^2) of the object's sideways motion u against its turn,
@@ -318,7 +327,7 @@ def initial_view(p: RolloutParams, settings: LoopSettings, see: Eye, keys, dtype
         noise=noise,
         pose0=pose0,
     )
-    return model, out0.rectifier, TrueContacts(pp=pp_true, faces=faces_of(poly_true, pp_true.edges, delta))
+    return model, out0.rectifier, TrueContacts(pp_true, faces_of(poly_true, pp_true.edges, delta_body), delta_body)
 
 
 def detect(p: RolloutParams, px, vis, key):
@@ -556,19 +565,20 @@ def accumulate(acc: Accumulators, j: FrameJudgement, m: Measurement, act, min_sp
     )
 
 
-def frame_record(t, pose, pose_next, robots, m: Measurement, cmd, on_face, act, model: ControllerModel, dt) -> FrameRecord:
-    """What the trajectory keeps of one frame (``cmd``: the law's (v, omega), the robots' speeds and turn rates)."""
+def frame_record(t, pose, pose_next, robots, m: Measurement, cmd, on_face, act, delta_body, dt) -> FrameRecord:
+    """What the trajectory keeps of one frame (``cmd``: the law's (v, omega), the robots' speeds and turn rates;
+    ``delta_body``: the motion direction on the true object, ``true_delta``)."""
     st = m.state
     v, w, speed, turn = cmd
     # The object's actual twist over the frame: G's displacement along the motion direction, and its turn.
     dtheta = wrap(pose_next[2] - pose[2])
-    _, d_mid = motion_frame(pose[2] + model.delta + 0.5 * dtheta)
+    _, d_mid = motion_frame(pose[2] + delta_body + 0.5 * dtheta)
     return FrameRecord(
         t=t,
         object_pose=pose,
         robot_pose=robots,
         est_state=jnp.stack([st.rho_bar, st.alpha_bar, st.phi_bar]),
-        true_state=polar_state(pose, model.delta),
+        true_state=polar_state(pose, delta_body),
         cmd=jnp.stack([v, w]),
         robot_cmd=jnp.stack([speed, turn], axis=1),
         contact=jnp.stack([on_face[0], on_face[1]]) & act,
@@ -646,7 +656,7 @@ def frame_step(
     ts = polar_state(pose_n, model.delta)
     reached = (ts[0] < settings.rho_frac * rho0) & (jnp.abs(ts[2]) < settings.phi_tol)
     gt_stop = act & ~stop_now & ~lost & reached & (settings.stop_rule == StopRule.GROUND_TRUTH) & (not settings.smooth)
-    rec = frame_record(t, pose, pose_n, robots, m, (v, w, speed, turn), on_face, act, model, dt)
+    rec = frame_record(t, pose, pose_n, robots, m, (v, w, speed, turn), on_face, act, true_delta(model.delta, settings), dt)
     # What study.optimize builds its smooth objective from: the true state after the frame's motion,
     # the smallest commanded robot speed (before the robots refuse to pull) and the commands.
     sig = (
@@ -832,7 +842,7 @@ def rollout(params: RolloutParams, settings: LoopSettings) -> RolloutOutput:
         k_target, k_calib, k_run = jax.random.split(p.key, 3)
         k0, k_run = jax.random.split(k_run)
         model, rect, contacts = initial_view(p, settings, see, (k_target, k_calib, k0), dtype)
-        plant = get_plant(settings.backend)(p, settings, p.start, model.delta, contacts.pp, contacts.faces)
+        plant = get_plant(settings.backend)(p, settings, p.start, contacts.delta, contacts.pp, contacts.faces)
         rho0 = jnp.sqrt(jnp.sum(p.start[:2] ** 2))
         carry0 = batched_like(initial_carry(p, model, rect, plant, dtype), p.start)
         keys = jax.random.split(k_run, settings.n_frames)

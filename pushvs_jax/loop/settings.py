@@ -193,6 +193,9 @@ class LoopSettings:
     mjx_support: str = paper.SUPPORT  # the MJX plant's floor friction: "corners" | "distributed" (sim.mjx_plant.Support)
     mjx_support_grid: int = paper.SUPPORT_GRID  # points per side of the "distributed" support
     feature_count: int = paper.FEATURE_COUNT  # features of feature_kind "texture"
+    # The object's top face, body frame centred at its area centroid G (m), counter-clockwise; () = the box of
+    # the rollout's ``box`` size (geometry.centred_polygon, object.polygon).  Static: a new polygon recompiles.
+    polygon: tuple[tuple[float, float], ...] = ()
     vision_filter: VisionFilter = VisionFilter.NONE  # paper.FILTER
     filter_sigma_px: float = paper.FILTER_SIGMA_PX  # px: the detector noise the filter assumes
     filter_process: float = paper.FILTER_PROCESS  # the filter's process noise, fraction of the predicted motion
@@ -205,14 +208,31 @@ class LoopSettings:
     endgame_rho: float = paper.ENDGAME_RHO  # units of L: "hold_bearing" below this rho_bar
 
     @property
+    def n_vertices(self) -> int:
+        """The top face's vertices: the polygon's, or the box's 4 corners."""
+        return len(self.polygon) if self.polygon else 4
+
+    @property
+    def frame_angle(self) -> float:
+        """The controller's object frame in the body frame (rad, measured like theta): the vision's target frame
+        lays its x axis along the outline's first edge (vertex 0 to 1; ``vision.state.target_frame``), the body
+        x axis of the box, of a polygon the direction of its first edge.  A direction delta of the controller is
+        delta + frame_angle on the true object."""
+        if not self.polygon:
+            return 0.0
+        (x0, y0), (x1, y1) = self.polygon[0], self.polygon[1]
+        return math.atan2(y1 - y0, x1 - x0)
+
+    @property
     def n_features(self) -> int:
         """The number of object features in each image."""
-        return {FeatureKind.CORNERS: 4, FeatureKind.CORNERS_MIDPOINTS: 8}.get(self.feature_kind, int(self.feature_count))
+        n = self.n_vertices
+        return {FeatureKind.CORNERS: n, FeatureKind.CORNERS_MIDPOINTS: 2 * n}.get(self.feature_kind, int(self.feature_count))
 
     @property
     def outline(self) -> int | None:
         """How many leading features form the object's outline polygon (None: all of them, in boundary order)."""
-        return 4 if self.feature_kind == FeatureKind.TEXTURE else None
+        return self.n_vertices if self.feature_kind == FeatureKind.TEXTURE else None
 
     def __post_init__(self):
         for name, cls in _ENUM_FIELDS.items():
@@ -239,6 +259,14 @@ class LoopSettings:
             raise ValueError(f"feature_count must be in [4, 64], got {self.feature_count!r}")
         if int(self.still_frames) < 1:
             raise ValueError(f"still_frames must be >= 1, got {self.still_frames!r}")
+        if self.polygon:
+            object.__setattr__(self, "polygon", tuple((float(x), float(y)) for x, y in self.polygon))
+            if self.backend != "ideal":
+                raise ValueError("polygon: only the ideal plant takes a polygon so far (the MJX scene is a box)")
+            if self.feature_kind == FeatureKind.TEXTURE and int(self.feature_count) < self.n_vertices:
+                raise ValueError(f"feature_count must be >= the polygon's {self.n_vertices} vertices, got {self.feature_count}")
+            if self.n_features < 4:
+                raise ValueError(f"a homography needs 4 features; the polygon's {self.feature_kind.value} give {self.n_features}")
         if int(self.hypotheses) < 1:
             raise ValueError(f"hypotheses must be >= 1, got {self.hypotheses!r}")
         for name in ("filter_sigma_px", "filter_process", "inlier_px", "endgame_rho"):

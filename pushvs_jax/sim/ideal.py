@@ -54,6 +54,7 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from ..failures import Failure
 from ..geometry import direction, motion_frame, norm, rot2, to_motion_frame
@@ -116,6 +117,20 @@ def friction_radius(box) -> jax.Array:
     g = (jnp.arange(16, dtype=jnp.asarray(box).dtype) + 0.5) / 16 - 0.5
     x, y = jnp.meshgrid(g * box[0], g * box[1])
     return jnp.mean(jnp.sqrt(x**2 + y**2))
+
+
+def polygon_friction_radius(polygon) -> float:
+    """c (m) of a uniformly supported convex polygon (vertices (V, 2) about its centroid): the mean distance of
+    its area from G, the ratio ``friction_radius`` gives a box.  Config time, in float64: the mean over the
+    cells of a 256 x 256 grid on the bounding box whose centres fall inside (to about 0.1 % of c)."""
+    a = np.asarray(polygon, np.float64)
+    lo, hi = a.min(axis=0), a.max(axis=0)
+    g = (np.arange(256) + 0.5) / 256
+    x, y = np.meshgrid(lo[0] + g * (hi[0] - lo[0]), lo[1] + g * (hi[1] - lo[1]))
+    inside = np.ones(x.shape, bool)
+    for (x0, y0), (x1, y1) in zip(a, np.roll(a, -1, axis=0), strict=True):
+        inside &= (x1 - x0) * (y - y0) - (y1 - y0) * (x - x0) >= 0.0  # left of every counter-clockwise edge
+    return float(np.mean(np.hypot(x[inside], y[inside])))
 
 
 class Twist(NamedTuple):
@@ -224,7 +239,7 @@ def make_plant(p, settings, start, delta, pp_true, faces: Faces) -> Plant:
     )
     r0 = pp_true.r
     on_contact_line = settings.ideal_pivot == "contact_line"
-    c2 = friction_radius(p.box) ** 2 if regain else None
+    c2 = (polygon_friction_radius(settings.polygon) if settings.polygon else friction_radius(p.box)) ** 2 if regain else None
     max_separated_s = settings.max_gap_frames * settings.substeps * settings.dt
 
     def step(state, speed, turn):

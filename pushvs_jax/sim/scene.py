@@ -15,6 +15,7 @@ __all__ = [
     "box_features",
     "direction",
     "object_features_world",
+    "polygon_features",
     "robot_markers_world",
     "rot2",
     "texture_fractions",
@@ -57,9 +58,39 @@ def box_features(size, kind: str = "corners", count: int = 8):
     raise ValueError(f"unknown feature kind {kind!r}; choose 'corners', 'corners+midpoints' or 'texture'")
 
 
-def object_features_world(pose, size, kind: str = "corners", count: int = 8):
-    """World coordinates (N, 3) of the top-face features of the object at pose (x, y, theta)."""
-    body = box_features(size, kind, count)
+def polygon_features(polygon, kind: str = "corners", count: int = 8):
+    """Body-frame features of a convex polygon's top face (vertices (V, 2), centred at G, counter-clockwise):
+    the vertices; vertices and edge midpoints in boundary order (2V); or, for ``"texture"``, the vertices and
+    then ``count - V`` points inside: the Halton pairs of ``texture_fractions`` rescaled to (u, v) in (0, 1)^2,
+    u picking the fan triangle (G, vertex k, vertex k + 1), k = floor(V u), and the point at V u - k along its
+    edge, 0.8 v of the way out from G (inside the face, clear of its edges, spread over every triangle)."""
+    verts = jnp.asarray(polygon)
+    n = verts.shape[0]
+    if kind == "corners":
+        return verts
+    if kind == "corners+midpoints":
+        mid = 0.5 * (verts + jnp.roll(verts, -1, axis=0))
+        return jnp.stack([verts, mid], axis=1).reshape(2 * n, 2)
+    if kind == "texture":
+        if not n <= count <= 64:
+            raise ValueError(f"a polygon's texture has {n} (its vertices) to 64 features, got count = {count}")
+        if count == n:
+            return verts
+        f = (np.asarray(texture_fractions(count + 4 - n), np.float64) / 0.8 + 1.0) / 2.0  # in (0.1, 0.9)^2
+        k = np.minimum((f[:, 0] * n).astype(int), n - 1)
+        s = f[:, 0] * n - k  # along the edge
+        t = 0.8 * f[:, 1]  # from G toward the edge
+        a = np.asarray(polygon, np.float64)
+        inside = t[:, None] * ((1.0 - s)[:, None] * a[k] + s[:, None] * a[(k + 1) % n])
+        return jnp.concatenate([verts, jnp.asarray(inside, verts.dtype)])
+    raise ValueError(f"unknown feature kind {kind!r}; choose 'corners', 'corners+midpoints' or 'texture'")
+
+
+def object_features_world(pose, size, kind: str = "corners", count: int = 8, polygon=()):
+    """World coordinates (N, 3) of the top-face features of the object at pose (x, y, theta): a box of ``size``
+    (width, depth, height), or the top face of the prism ``polygon`` (body frame, centred at G) at height
+    ``size[2]``."""
+    body = polygon_features(jnp.asarray(polygon, pose.dtype), kind, count) if len(polygon) else box_features(size, kind, count)
     xy = body @ rot2(pose[2]).T + pose[:2]
     return jnp.concatenate([xy, jnp.full((body.shape[0], 1), size[2], xy.dtype)], axis=1)
 

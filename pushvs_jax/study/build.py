@@ -21,6 +21,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..control import Gains
+from ..geometry import centred_polygon
 from ..loop import Endgame, HomographyMethod, LoopSettings, RolloutParams, VisionFilter
 from ..sim.camera import Camera, look_at
 from ..vision import RectifierMode
@@ -128,6 +129,7 @@ def settings_from_config(cfg: Config, record: bool = True) -> LoopSettings:
         mjx_support=cfg.object.support,
         mjx_support_grid=cfg.object.support_grid,
         feature_count=cfg.object.feature_count,
+        polygon=centred_polygon(cfg.object.polygon) if cfg.object.polygon else (),
         vision_filter=VisionFilter(cfg.vision.filter),
         filter_sigma_px=cfg.vision.filter_sigma_px,
         filter_process=cfg.vision.filter_process,

@@ -24,7 +24,7 @@ import numpy as np
 from .._version import __version__
 from ..control import condition_margins, pushing_points
 from ..failures import FAILURE_NAMES, OUTCOME_NAMES, PHASE_NAMES, code_names
-from ..geometry import box_corners
+from ..geometry import box_corners, centred_polygon, polygon_area_centroid
 from ..loop import batched_rollout
 from ..sim.plant import get_plant
 from ..vision import VisionStatus
@@ -71,10 +71,15 @@ def _rear_pushing_points(polygon, mu_c, width_fraction):
 
 
 def condition_scales(cfg: Config) -> tuple[float, float]:
-    """(L, r_bar): the object's size L = sqrt(width x depth) (m) and the pushing points' distance
+    """(L, r_bar): the object's size L = sqrt(width x depth) (m; a polygon's: sqrt(area)) and the pushing points' distance
     from G in units of L, for a push along the rear face's normal; the inputs of (23)-(26)."""
-    L = math.sqrt(cfg.object.size[0] * cfg.object.size[1])
-    pp = _rear_pushing_points(box_corners(cfg.object.size), cfg.object.mu_c, cfg.robots.offset_fraction)
+    if cfg.object.polygon:
+        body = jnp.asarray(centred_polygon(cfg.object.polygon))
+        L = math.sqrt(polygon_area_centroid(cfg.object.polygon)[0])
+    else:
+        body = box_corners(cfg.object.size)
+        L = math.sqrt(cfg.object.size[0] * cfg.object.size[1])
+    pp = _rear_pushing_points(body, cfg.object.mu_c, cfg.robots.offset_fraction)
     return L, float(jnp.sqrt(jnp.sum(pp.r[0] ** 2))) / L
 
 

@@ -105,7 +105,9 @@ def stage_rates(cfg, batch: int, frames: int, repeats: int = 3) -> list[dict]:
     def make(stage):
         def one(p):
             def see(pose, key):
-                px, _ = project(p.camera, object_features_world(pose, p.box, settings.feature_kind, settings.feature_count))
+                px, _ = project(
+                    p.camera, object_features_world(pose, p.box, settings.feature_kind, settings.feature_count, settings.polygon)
+                )
                 return add_pixel_noise(key, px, p.noise_px)
 
             target_px = see(jnp.zeros(3, dt_), p.key)

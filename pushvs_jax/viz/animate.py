@@ -14,7 +14,7 @@ paper's 5 Hz).  GIF through Pillow (one palette, from the first frame, for the w
 ``imageio-ffmpeg`` (which brings its own ffmpeg), where it is installed.
 
 The figure is built once per case and only its artists' data change from frame to frame; the object is
-drawn from its body-frame polygon (the box's corners today: :func:`object_vertices`).
+drawn from its body-frame polygon (object.polygon, or the box's corners: :func:`meta_vertices`).
 """
 
 from __future__ import annotations
@@ -35,11 +35,10 @@ from matplotlib.patches import Circle, Patch, Polygon
 from PIL import Image
 from tqdm import tqdm
 
-from ..geometry import box_corners
 from ..study.experiment import load_paper_run, outcome_text
 from ..study.io import write_atomic
 from .paper import recorded_pixels, run_meta
-from .style import COLOURS, TARGET_LINE, polygon_outline, style, target_patch
+from .style import COLOURS, TARGET_LINE, object_vertices, polygon_outline, style, target_patch
 
 __all__ = [
     "AUTO_FPS",
@@ -51,7 +50,7 @@ __all__ = [
     "convex_hull",
     "frame_indices",
     "image_window",
-    "object_vertices",
+    "meta_vertices",
     "require_encoder",
     "video_rate",
 ]
@@ -104,9 +103,10 @@ def video_rate(t: np.ndarray, every: int | None, fps: float | None) -> tuple[int
     return every, fps if fps is not None else min(SPEEDUP / (every * dt), MAX_FPS)
 
 
-def object_vertices(meta: Mapping) -> np.ndarray:
-    """The object's body-frame polygon (N, 2) m, counter-clockwise: the box's corners (``meta["box_size"]``)."""
-    return np.asarray(box_corners(np.asarray(meta["box_size"], dtype=float)), dtype=float)
+def meta_vertices(meta: Mapping) -> np.ndarray:
+    """The object's body-frame polygon (N, 2) m, counter-clockwise: ``meta["polygon"]``, else the box's corners
+    (``meta["box_size"]``)."""
+    return object_vertices(meta["box_size"], meta.get("polygon"))
 
 
 def convex_hull(points: np.ndarray) -> np.ndarray:
@@ -192,7 +192,7 @@ class _CaseFrames:
         self.traj, self.c, self.last = traj, c, int(idx[-1])
         self.name = str(meta["case_names"][c])
         self.outcome = outcome
-        self.vertices = object_vertices(meta)
+        self.vertices = meta_vertices(meta)
         self.radius = float(meta["robot_radius"])
         self.pose = np.asarray(traj["object_pose"], dtype=float)[c]
         self.rob = np.asarray(traj["robot_pose"], dtype=float)[c] if "robot_pose" in traj else None

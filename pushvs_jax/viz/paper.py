@@ -52,8 +52,20 @@ from matplotlib.lines import Line2D
 from matplotlib.patches import Patch, Polygon
 
 from ..failures import FAILURE_NAMES, Outcome
+from ..geometry import polygon_area_centroid
 from ..paper import BOX_SIZE, ROBOT_RADIUS
-from .style import COLOURS, COLUMN_WIDTH_IN, LINE_STYLES, PAPER_RC, TARGET_LINE, box_outline, save, style, target_patch
+from .style import (
+    COLOURS,
+    COLUMN_WIDTH_IN,
+    LINE_STYLES,
+    PAPER_RC,
+    TARGET_LINE,
+    object_vertices,
+    polygon_outline,
+    save,
+    style,
+    target_patch,
+)
 
 __all__ = [
     "plot_all",
@@ -81,6 +93,7 @@ def run_meta(doc: Mapping, traj: Mapping) -> dict:
     names = [str(r["name"]) for r in doc.get("cases", [])]
     return {
         "box_size": list(cfg.get("object", {}).get("size", BOX_SIZE)),
+        "polygon": [list(v) for v in cfg.get("object", {}).get("polygon", [])] or None,
         "case_names": names if len(names) == _n_cases(traj) else [f"case{c}" for c in range(_n_cases(traj))],
         "failure_names": list(doc.get("failure_names", FAILURE_NAMES)),
         "image_size": (camera["width"], camera["height"]) if "width" in camera and "height" in camera else _image_extent(traj),
@@ -317,16 +330,17 @@ class _CasePath(NamedTuple):
     start_box: np.ndarray | None  # (5, 2) box outline at the first valid pose
 
 
-def _gather_paths(traj, idx, size) -> tuple[list[_CasePath], np.ndarray, np.ndarray]:
-    """The cases' paths and the padded (lower, upper) corners of everything drawn (to size the figure)."""
+def _gather_paths(traj, idx, verts) -> tuple[list[_CasePath], np.ndarray, np.ndarray]:
+    """The cases' paths and the padded (lower, upper) corners of everything drawn (to size the figure);
+    ``verts``: the object's body-frame top face (``style.object_vertices``)."""
     items = []
-    pts = [box_outline((0.0, 0.0, 0.0), size)]
+    pts = [polygon_outline((0.0, 0.0, 0.0), verts)]
     for k, c in enumerate(idx):
         pose = _required_series(traj, "object_pose", c)
         rob = _series(traj, "robot_pose", c)
         ok = _finite_rows(pose[:, :2])
         i0, i1 = _first_last(ok)
-        start_box = box_outline(pose[i0], size) if i0 is not None and np.isfinite(pose[i0]).all() else None
+        start_box = polygon_outline(pose[i0], verts) if i0 is not None and np.isfinite(pose[i0]).all() else None
         items.append(_CasePath(k, c, pose, rob, i0, i1, start_box))
         pts.append(pose[:, :2])
         if rob is not None:
@@ -411,10 +425,10 @@ def plot_paths(
     with style():
         idx = _case_indices(traj, cases)
         n = len(idx)
-        size = np.asarray(meta.get("box_size", (1.0, 0.8, 0.5)), dtype=float)
+        verts = object_vertices(meta.get("box_size", (1.0, 0.8, 0.5)), meta.get("polygon"))
         wf = _thin_for_many(n)
         # Gather the drawables first so the figure can be sized to the data.
-        items, lo, hi = _gather_paths(traj, idx, size)
+        items, lo, hi = _gather_paths(traj, idx, verts)
         span = hi - lo
 
         n_leg = n if n <= _LEGEND_MAX_CASES else 0
@@ -426,7 +440,7 @@ def plot_paths(
         _title(fig, meta)
 
         # Target box.
-        ax.add_patch(target_patch(box_outline((0.0, 0.0, 0.0), size)[:-1]))
+        ax.add_patch(target_patch(polygon_outline((0.0, 0.0, 0.0), verts)[:-1]))
         ax.plot([0.0], [0.0], marker="+", color="0.15", markersize=6, markeredgewidth=0.9, zorder=3)
 
         handles = []
@@ -445,7 +459,7 @@ def plot_paths(
         key: list[Artist] = [
             Line2D([], [], color="0.2", linewidth=2.0 * wf, label="object centre of mass"),
             Line2D([], [], color="0.2", linewidth=0.6 * wf, label="pushing robots"),
-            Patch(facecolor="none", edgecolor="0.15", label="box at the target pose", **TARGET_LINE),
+            Patch(facecolor="none", edgecolor="0.15", label="object at the target pose", **TARGET_LINE),
         ]
         if reference is not None:
             key.append(
@@ -622,6 +636,8 @@ def _length_scale(meta) -> float:
     L = meta.get("length_scale")
     if L is not None:
         return float(L)
+    if meta.get("polygon"):
+        return float(np.sqrt(polygon_area_centroid(meta["polygon"])[0]))
     size = np.asarray(meta.get("box_size", (1.0, 0.8, 0.5)), dtype=float)
     return float(np.sqrt(size[0] * size[1]))
 

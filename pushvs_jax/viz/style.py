@@ -18,7 +18,7 @@ import numpy as np
 from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
 
-from ..geometry import box_corners
+from ..geometry import box_corners, centred_polygon
 
 __all__ = [
     "COLOURS",
@@ -28,6 +28,7 @@ __all__ = [
     "PNG_DPI",
     "TARGET_LINE",
     "box_outline",
+    "object_vertices",
     "polygon_outline",
     "save",
     "style",
@@ -124,6 +125,14 @@ def _metadata(ext: str) -> dict:
     if ext == "pdf":
         return {"Creator": "pushvs_jax.viz", "CreationDate": None}
     return {"Software": "pushvs_jax.viz"}
+
+
+def object_vertices(size, polygon=None) -> np.ndarray:
+    """The object's body-frame top face (N, 2) m, counter-clockwise: ``polygon`` (object.polygon, centred at its
+    area centroid here) where given, else the corners of the box of ``size``."""
+    if polygon is not None and len(polygon):
+        return np.asarray(centred_polygon(polygon), dtype=float)
+    return np.asarray(box_corners(np.asarray(size, dtype=float)), dtype=float)
 
 
 def box_outline(pose, size) -> np.ndarray:

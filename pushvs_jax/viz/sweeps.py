@@ -54,7 +54,6 @@ from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
 from ..control import Gains, condition_margins
 from ..failures import FAILURE_NAMES, Failure
-from ..geometry import box_corners
 from ..runtime import on_host
 from ..sim.camera import project
 from ..study.build import camera_from_config, gains_from_config
@@ -75,7 +74,7 @@ from .classes import (
     outcome_keys,
     rollout_classes,
 )
-from .style import COLOURS, COLUMN_WIDTH_IN, LINE_STYLES, box_outline, save, style
+from .style import COLOURS, COLUMN_WIDTH_IN, LINE_STYLES, object_vertices, polygon_outline, save, style
 
 __all__ = ["OUTCOME_COLOURS", "plot_results", "plot_study"]
 
@@ -443,6 +442,12 @@ def _strict_handle():
 # --------------------------------------------------------------------------- kinds
 
 
+def _variant_vertices(res, cfg) -> np.ndarray:
+    """The object's top face of a variant (its saved config's object.polygon / size, else the study's)."""
+    obj = (getattr(res, "manifest", None) or {}).get("config", {}).get("object", {})
+    return object_vertices(obj.get("size", cfg.object.size), obj.get("polygon", cfg.object.polygon))
+
+
 def _pose_region(studies, cfg):
     first = next(iter(studies.values()))
     _need(first, "start.x", "start.y")
@@ -473,7 +478,7 @@ def _pose_region(studies, cfg):
                 mask = np.ones(len(res["converged"]), bool) if np.isnan(th) else np.isclose(res["start.theta_deg"], th)
                 xs, ys, _, codes = _outcome_map(ax, res, "start.x", "start.y", mask)
                 seen.extend(codes.ravel())
-                ax.plot(*box_outline((0, 0, 0), cfg.object.size).T, color="k", lw=0.8)
+                ax.plot(*polygon_outline((0, 0, 0), _variant_vertices(res, cfg)).T, color="k", lw=0.8)
                 phi = np.linspace(0, 2 * np.pi, 200)
                 for (_lab, rad), ls in zip(radii.items(), ("-", "--"), strict=False):
                     if rad is not None and np.isfinite(rad):
@@ -810,7 +815,7 @@ def _image_size_px(cfg, focal):
     """sqrt of the area (px²) of the object's top face in the image at the target pose, for a focal length."""
     cam = camera_from_config(cfg, dtype=None, focal_px=float(focal))
     size = np.asarray(cfg.object.size, float)
-    corners = np.asarray(box_corners(size), float)  # the top face's corners at the target pose (0, 0, 0)
+    corners = object_vertices(size, cfg.object.polygon)  # the top face's corners at the target pose (0, 0, 0)
     uv, _ = project(cam, jnp.asarray(np.c_[corners, np.full(len(corners), size[2])]))
     uv = np.asarray(uv, float)
     x, y = uv[:, 0], uv[:, 1]

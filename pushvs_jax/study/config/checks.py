@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, cast
 
 import numpy as np
 
-from ...geometry import box_corners
+from ...geometry import box_corners, centred_polygon
 from ...runtime import on_host
 from .errors import ConfigError, Invalid, g
 
@@ -18,18 +18,23 @@ if TYPE_CHECKING:
 __all__ = ["VISIBILITY_KEYS", "check_camera_sees", "top_face_points"]
 
 # Keys whose values decide what the camera sees.
-VISIBILITY_KEYS = ("camera", "object.size", "object.features", "cases")
+VISIBILITY_KEYS = ("camera", "object.size", "object.polygon", "object.features", "cases")
 
 
-def top_face_points(size, features: str, pose) -> np.ndarray:
-    """World points (n, 3) of the box's top face at pose (x, y, theta_deg): corners, then edge midpoints.
+def top_face_points(size, features: str, pose, polygon=()) -> np.ndarray:
+    """World points (n, 3) of the object's top face at pose (x, y, theta_deg): corners, then edge midpoints.
 
     Args:
-        size: (width, depth, height) of the box (m).
+        size: (width, depth, height) of the box (m); with ``polygon``, its height alone.
         features: ``"corners"`` or ``"corners+midpoints"`` (object.features).
-        pose: (x m, y m, theta deg) of the box.
+        pose: (x m, y m, theta deg) of the object.
+        polygon: the prism's top face (object.polygon, any frame: it is centred at its area centroid here);
+            () for the box.
     """
-    body = np.asarray(box_corners(np.asarray(size, np.float64)), np.float64)
+    if len(polygon):
+        body = np.asarray(centred_polygon(polygon), np.float64)
+    else:
+        body = np.asarray(box_corners(np.asarray(size, np.float64)), np.float64)
     if features == "corners+midpoints":
         body = np.concatenate([body, (body + np.roll(body, -1, axis=0)) / 2])
     th = math.radians(pose[2])
@@ -96,7 +101,7 @@ def _unseen(cfg: Config, camera, obj) -> str | None:
     except ValueError as e:
         return str(e)
     poses = [("the target pose", (0.0, 0.0, 0.0))] + [(f"cases[{i}].start", k.start) for i, k in enumerate(cfg.cases)]
-    pts = np.array([top_face_points(obj.size, obj.features, p) for _, p in poses], dtype=np.float64)
+    pts = np.array([top_face_points(obj.size, obj.features, p, obj.polygon) for _, p in poses], dtype=np.float64)
     _, visible = project(cam, pts)
     visible = np.asarray(visible)
     R, t = np.asarray(cam.R, np.float64), np.asarray(cam.t, np.float64)

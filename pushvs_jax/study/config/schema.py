@@ -22,6 +22,7 @@ from pydantic import AfterValidator, BeforeValidator, ConfigDict, Field, Validat
 from pydantic.dataclasses import dataclass
 
 from ... import paper as P
+from ...geometry import polygon_problem
 from ...loop import (
     ContactSemantics,
     ContactSpeeds,
@@ -104,6 +105,22 @@ def _vector(n: int):
         return tuple(v)
 
     return BeforeValidator(check)
+
+
+def _polygon(v: Any) -> tuple[tuple[float, float], ...]:
+    """object.polygon: [] (the box), or a convex polygon counter-clockwise (geometry.polygon_problem says why not)."""
+    if not isinstance(v, (list, tuple)):
+        raise Invalid(f"expected a list of [x, y] vertices (m), got {got(v)}")
+    if len(v) == 0:
+        return ()
+    if not all(
+        isinstance(p, (list, tuple)) and all(isinstance(c, numbers.Real) and not isinstance(c, bool) for c in p) for p in v
+    ):
+        raise Invalid(f"each vertex must be a pair [x, y] of numbers (m), got {show(v)}")
+    reason = polygon_problem(v)
+    if reason:
+        raise Invalid(f"{reason}; got {show(v)}")
+    return tuple((float(p[0]), float(p[1])) for p in v)
 
 
 def _optional(parse):
@@ -290,6 +307,14 @@ class ObjectConfig:
     )
     feature_count: Annotated[Int, Field(ge=4, le=64)] = _f(
         P.FEATURE_COUNT, "", 'features of "texture" (the 4 corners first), in [4, 64]', late=True
+    )
+    polygon: Annotated[tuple[tuple[float, float], ...], BeforeValidator(_polygon)] = _f(
+        (),
+        "m",
+        "the top face of a convex prism instead of the box: vertices [[x, y], ...] counter-clockwise, at least 3, "
+        "taken about their area centroid G; object.size then gives only its height (its third value); "
+        "[] = the box; ideal plant only so far",
+        late=True,
     )
     support: Literal["corners", "distributed"] = _f(
         P.SUPPORT,
@@ -660,6 +685,34 @@ class Config:
             seen[name] = i
             named.append(c if c.name else CaseConfig(c.start, name))
         object.__setattr__(self, "cases", tuple(named))
+        return self
+
+    @model_validator(mode="after")
+    def _prism(self) -> Config:
+        n = len(self.object.polygon)
+        if not n:
+            return self
+        if self.run.backend != "ideal":
+            raise Invalid(
+                "only the ideal plant takes a polygon so far (the MJX scene is a box): set run.backend = 'ideal'",
+                "object.polygon",
+                ("run.backend",),
+            )
+        feats = {FeatureKind.CORNERS: n, FeatureKind.CORNERS_MIDPOINTS: 2 * n}.get(self.object.features)
+        if feats is not None and feats < 4:
+            raise Invalid(
+                f"a homography needs 4 image features; the {n} vertices give {feats}: set object.features = "
+                '"corners+midpoints" or "texture"',
+                "object.features",
+                ("object.polygon",),
+            )
+        if self.object.features == FeatureKind.TEXTURE and self.object.feature_count < max(n, 4):
+            raise Invalid(
+                f"a texture on a polygon of {n} vertices has them first: object.feature_count must be >= {max(n, 4)}, "
+                f"got {self.object.feature_count}",
+                "object.feature_count",
+                ("object.polygon",),
+            )
         return self
 
     @model_validator(mode="after")

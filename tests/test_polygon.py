@@ -1,0 +1,113 @@
+"""Convex prisms (object.polygon) on the ideal plant: the refused polygons, the features and the support of a
+polygon, and the rollout, which must not depend on where the vertex list starts."""
+
+from __future__ import annotations
+
+import math
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from pushvs_jax.cli import main
+from pushvs_jax.geometry import box_corners, centred_polygon, polygon_area_centroid, polygon_problem
+from pushvs_jax.sim.ideal import friction_radius, polygon_friction_radius
+from pushvs_jax.sim.scene import box_features, object_features_world, polygon_features
+from pushvs_jax.study.config import ConfigError, loads_config
+from pushvs_jax.study.experiment import run_cases
+
+BOX = [[-0.5, -0.4], [0.5, -0.4], [0.5, 0.4], [-0.5, 0.4]]  # the paper's box, as a polygon
+PENTAGON = [[-0.3233, -0.445], [0.3233, -0.445], [0.5231, 0.17], [0.0, 0.55], [-0.5231, 0.17]]
+STAR = [[math.cos(math.pi / 2 + 4 * math.pi * k / 5), math.sin(math.pi / 2 + 4 * math.pi * k / 5)] for k in range(5)]
+
+
+@pytest.mark.parametrize(
+    ("vertices", "words"),
+    [
+        ([[0, 0], [1, 0]], "at least 3 vertices"),
+        ([[0, 0], [1, 0], [2, 0]], "zero area"),
+        ([[0, 0], [0, 0], [0, 0]], "zero area"),
+        ([[0, 0], [0, 1], [1, 0]], "clockwise"),
+        ([[0, 0], [2, 0], [1, 0.5], [2, 2], [0, 2]], "not convex (reflex vertex 2)"),
+        ([[0, 0], [0, 1], [1, 0], [1, 1]], "intersects itself (its edges cross)"),
+        (STAR, "intersects itself (it winds 2 times"),
+        ([[0, 0], [1, 0], [1, 0], [0, 1]], "vertex 1 repeats its neighbour"),
+        ([[0, 0], [1, 0], [2, 0], [1, 1]], "vertex 1 lies on the line of its neighbours"),
+        ([[0, 0], [1, float("nan")], [0, 1]], "finite"),
+    ],
+)
+def test_a_bad_polygon_is_refused_with_its_reason(vertices, words):
+    assert words in polygon_problem(vertices)
+
+
+def test_good_polygons_pass_and_are_centred_at_their_area_centroid():
+    for v in (BOX, PENTAGON, [[0, 0], [3, 0], [0, 1]], [[-0.9, -0.15], [0.9, -0.15], [0.9, 0.15], [-0.9, 0.15]]):
+        assert polygon_problem(v) is None
+    tri = centred_polygon([[0, 0], [3, 0], [0, 3]])
+    assert polygon_area_centroid(tri)[0] == pytest.approx(4.5)
+    np.testing.assert_allclose(polygon_area_centroid(tri)[1], (0.0, 0.0), atol=1e-12)
+    np.testing.assert_allclose(tri[0], (-1.0, -1.0))
+
+
+@pytest.mark.parametrize(
+    ("body", "key", "words"),
+    [
+        ("[object]\npolygon = [[0, 0], [0, 1], [1, 0]]\n", "object.polygon", "clockwise"),
+        ("[object]\npolygon = 3\n", "object.polygon", "a list of [x, y] vertices"),
+        ("[object]\npolygon = [[0, 0], [1, 0, 2], [0, 1]]\n", "object.polygon", "a pair [x, y]"),
+        ("[object]\npolygon = [[-0.6, -0.4], [0.6, -0.4], [0.0, 0.6]]\n", "object.features", "a homography needs 4"),
+        (
+            '[object]\npolygon = [[-0.6, -0.4], [0.6, -0.4], [0.6, 0.4], [0.0, 0.7], [-0.6, 0.4]]\nfeatures = "texture"\nfeature_count = 4\n',
+            "object.feature_count",
+            ">= 5",
+        ),
+        (f'[run]\nbackend = "mjx"\n[object]\npolygon = {BOX}\n', "object.polygon", "only the ideal plant"),
+    ],
+)
+def test_the_config_names_the_key_and_the_reason(body, key, words):
+    with pytest.raises(ConfigError) as e:
+        loads_config(body)
+    assert e.value.key == key and words in str(e.value)
+
+
+def test_a_polygon_on_mjx_exits_2_before_any_work(tmp_path, capsys):
+    rc = main(["reproduce-paper", "--backend", "mjx", "--set", f"object.polygon={BOX}", "--out", str(tmp_path / "o")])
+    assert rc == 2 and "object.polygon" in capsys.readouterr().err
+    assert not (tmp_path / "o" / "summary.json").exists()
+
+
+def test_polygon_features_and_support():
+    size = jnp.array([1.0, 0.8, 0.5])
+    for kind in ("corners", "corners+midpoints"):  # the box as a polygon has the box's features, to the bit
+        np.testing.assert_array_equal(polygon_features(box_corners(size), kind), box_features(size, kind))
+    pent = jnp.asarray(centred_polygon(PENTAGON))
+    tex = np.asarray(polygon_features(pent, "texture", 12))
+    assert tex.shape == (12, 2)
+    np.testing.assert_array_equal(tex[:5], np.asarray(pent))
+    for x, y in tex[5:]:  # every texture point strictly inside every (counter-clockwise) edge
+        for (x0, y0), (x1, y1) in zip(np.asarray(pent), np.roll(np.asarray(pent), -1, axis=0), strict=True):
+            assert (x1 - x0) * (y - y0) - (y1 - y0) * (x - x0) > 1e-3
+    world = object_features_world(jnp.array([1.0, 2.0, 0.3]), size, "corners", 8, tuple(map(tuple, np.asarray(pent))))
+    assert world.shape == (5, 3) and np.allclose(world[:, 2], 0.5)
+    # the support's friction radius: a box's within the grid's accuracy of the box formula's
+    assert polygon_friction_radius(centred_polygon(BOX)) == pytest.approx(float(friction_radius(size)), rel=2e-3)
+
+
+def _final(polygon):
+    cfg = loads_config(f"[run]\nhorizon_s = 4.0\n[object]\npolygon = {polygon}\n[[cases]]\nstart = [2.0, -11.0, 0.0]\n")
+    summary, traj, _ = run_cases(cfg, record=True)
+    return summary, traj
+
+
+def test_the_rollout_does_not_depend_on_where_the_vertex_list_starts():
+    # The controller's object frame lays its x axis along the outline's first edge; the simulator turns the
+    # chosen direction into the body frame (loop.rollout.true_delta).  Starting the pentagon's list at another
+    # vertex changes the controller's frame by 72 degrees and nothing else.
+    s0, t0 = _final(PENTAGON)
+    s1, t1 = _final(PENTAGON[2:] + PENTAGON[:2])
+    assert int(s0["ended_by"][0]) == int(s1["ended_by"][0]) == 0  # no terminal failure in the 4 s
+    # the same push to float32 rounding: the vision's sums run over the features in another order, and the
+    # closed loop carries the difference (1e-4 rad after 2 s)
+    np.testing.assert_allclose(t0["object_pose"], t1["object_pose"], atol=1e-3)
+    moved = np.hypot(*t0["object_pose"][0, -1, :2]) < np.hypot(*t0["object_pose"][0, 0, :2]) - 1.0
+    assert moved  # the push is under way toward the target
