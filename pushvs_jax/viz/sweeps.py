@@ -57,7 +57,7 @@ from ..failures import FAILURE_NAMES, Failure
 from ..runtime import on_host
 from ..sim.camera import project
 from ..study.build import camera_from_config, gains_from_config
-from ..study.config import FIGURE_KINDS, config_from_dict
+from ..study.config import FIGURE_KINDS, config_from_dict, config_to_dict
 from ..study.experiment import condition_scales
 from ..study.sweep import STUDY, load_study
 from .cells import cell_class_fractions, cell_mean, cell_median, cell_mode
@@ -442,10 +442,10 @@ def _strict_handle():
 # --------------------------------------------------------------------------- kinds
 
 
-def _variant_vertices(res, cfg) -> np.ndarray:
-    """The object's top face of a variant (its saved config's object.polygon / size, else the study's)."""
-    obj = (getattr(res, "manifest", None) or {}).get("config", {}).get("object", {})
-    return object_vertices(obj.get("size", cfg.object.size), obj.get("polygon", cfg.object.polygon))
+def _variant_config(res, cfg):
+    """The config a variant's results were run with (its manifest's), else the study's."""
+    saved = (getattr(res, "manifest", None) or {}).get("config")
+    return config_from_dict(saved, "<results>") if saved else cfg
 
 
 def _pose_region(studies, cfg):
@@ -459,16 +459,22 @@ def _pose_region(studies, cfg):
     thetas = levels[picks]
     names = list(studies)
     rows_tab, seen, panels = [], [], []
-    radii = _eq25_radii(cfg)
     with style():
         w = 2.3 * len(thetas) + 0.3
         fig = Figure(figsize=(w, 2.35 * len(names) + 0.6), layout="constrained")
         axs = fig.subplots(len(names), len(thetas), squeeze=False, sharex=True, sharey=True)
         if len(thetas) < len(levels):
             fig.suptitle(rf"$\theta_0$: {len(thetas)} of the {len(levels)} levels swept (the summary table has them all)")
+        radii_of = {}  # (25)'s radii and the outline depend on the variant's object and gains
         for r, name in enumerate(names):
             res = studies[name]
             cls = rollout_classes(res)
+            vcfg = _variant_config(res, cfg)
+            key = json.dumps(config_to_dict(vcfg), sort_keys=True, default=str)
+            if key not in radii_of:
+                radii_of[key] = _eq25_radii(vcfg)
+            radii = radii_of[key]
+            outline = polygon_outline((0, 0, 0), object_vertices(vcfg.object.size, vcfg.object.polygon))
             for level, th in enumerate(levels):
                 if level not in column:  # a row in the table, no panel
                     rows_tab.append(_pose_row(name, th, res, cls, np.flatnonzero(np.isclose(res["start.theta_deg"], th))))
@@ -478,7 +484,7 @@ def _pose_region(studies, cfg):
                 mask = np.ones(len(res["converged"]), bool) if np.isnan(th) else np.isclose(res["start.theta_deg"], th)
                 xs, ys, _, codes = _outcome_map(ax, res, "start.x", "start.y", mask)
                 seen.extend(codes.ravel())
-                ax.plot(*polygon_outline((0, 0, 0), _variant_vertices(res, cfg)).T, color="k", lw=0.8)
+                ax.plot(*outline.T, color="k", lw=0.8)
                 phi = np.linspace(0, 2 * np.pi, 200)
                 for (_lab, rad), ls in zip(radii.items(), ("-", "--"), strict=False):
                     if rad is not None and np.isfinite(rad):
