@@ -3,7 +3,9 @@ polygon, and the rollout, which must not depend on where the vertex list starts.
 
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
@@ -93,21 +95,23 @@ def test_polygon_features_and_support():
     assert polygon_friction_radius(centred_polygon(BOX)) == pytest.approx(float(friction_radius(size)), rel=2e-3)
 
 
-def _final(polygon):
-    cfg = loads_config(f"[run]\nhorizon_s = 4.0\n[object]\npolygon = {polygon}\n[[cases]]\nstart = [2.0, -11.0, 0.0]\n")
+GOLDEN = Path(__file__).resolve().parent / "golden"
+
+
+@pytest.mark.timeout(1200)
+def test_the_box_listed_from_another_corner_pushes_the_golden_paths():
+    """The controller's object frame lays its x axis along the outline's first edge; the simulator turns the
+    chosen direction into the body frame (loop.rollout.true_delta).  The box listed from its rear-right corner
+    turns the controller's frame by 90 degrees and must change nothing else: the paper's three pushes (float64,
+    the whole horizon) follow the golden paths of tests/golden/ to rounding, the features in another order."""
+    rotated = BOX[1:] + BOX[:1]
+    cfg = loads_config(f'[run]\ndtype = "float64"\n[object]\npolygon = {rotated}\n')
     summary, traj, _ = run_cases(cfg, record=True)
-    return summary, traj
-
-
-def test_the_rollout_does_not_depend_on_where_the_vertex_list_starts():
-    # The controller's object frame lays its x axis along the outline's first edge; the simulator turns the
-    # chosen direction into the body frame (loop.rollout.true_delta).  Starting the pentagon's list at another
-    # vertex changes the controller's frame by 72 degrees and nothing else.
-    s0, t0 = _final(PENTAGON)
-    s1, t1 = _final(PENTAGON[2:] + PENTAGON[:2])
-    assert int(s0["ended_by"][0]) == int(s1["ended_by"][0]) == 0  # no terminal failure in the 4 s
-    # the same push to float32 rounding: the vision's sums run over the features in another order, and the
-    # closed loop carries the difference (1e-4 rad after 2 s)
-    np.testing.assert_allclose(t0["object_pose"], t1["object_pose"], atol=1e-3)
-    moved = np.hypot(*t0["object_pose"][0, -1, :2]) < np.hypot(*t0["object_pose"][0, 0, :2]) - 1.0
-    assert moved  # the push is under way toward the target
+    gold = np.load(GOLDEN / "paper_ideal.trajectories.npz")
+    for key in ("object_pose", "robot_pose"):
+        np.testing.assert_allclose(traj[key], gold[key], atol=1e-6, err_msg=key)
+    np.testing.assert_array_equal(summary["converged"], [True, True, True])
+    # the direction is the controller's: the golden one turned by the frame's 90 degrees
+    doc = json.loads((GOLDEN / "paper_ideal.summary.json").read_text())
+    golden_delta = np.radians([c["direction_delta_deg"] for c in doc["cases"]])
+    np.testing.assert_allclose(summary["delta"], golden_delta - np.pi / 2, atol=1e-6)

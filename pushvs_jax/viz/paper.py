@@ -22,7 +22,8 @@ there.
   failure code alone decides), ``t_stop`` (C,) s, NaN where the controller
   never stopped (marked on the time series; also read from ``meta``).
 
-``meta`` keys: ``box_size`` (3,) m, ``case_names``, ``failure_names``
+``meta`` keys: ``box_size`` (3,) m, optional ``polygon`` (object.polygon: the top face drawn instead of the
+box), ``case_names``, ``failure_names``
 (``failure_names[code]``; code 0 means success), ``image_size`` (W, H) px,
 optional ``robot_radius`` m (the videos of ``viz.animate``), optional
 ``title`` (figure title; leave it out for paper figures) and optional
