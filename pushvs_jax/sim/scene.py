@@ -76,7 +76,7 @@ def polygon_features(polygon, kind: str = "corners", count: int = 8):
             raise ValueError(f"a polygon's texture has {n} (its vertices) to 64 features, got count = {count}")
         if count == n:
             return verts
-        f = (np.asarray(texture_fractions(count + 4 - n), np.float64) / 0.8 + 1.0) / 2.0  # in (0.1, 0.9)^2
+        f = (np.asarray(texture_fractions(count + 4 - n), np.float64) / 0.8 + 1.0) / 2.0  # (u, v) in (0, 1)^2
         k = np.minimum((f[:, 0] * n).astype(int), n - 1)
         s = f[:, 0] * n - k  # along the edge
         t = 0.8 * f[:, 1]  # from G toward the edge

@@ -63,21 +63,20 @@ def check_camera_sees(cfg: Config, *, file: str = "<config>") -> None:
 
     with on_host():  # about 100 eager operations: on a GPU each would be a kernel compile
         reason = _unseen(cfg, cfg.camera, cfg.object)
-    if reason:
-        raise ConfigError(file, "camera", reason, ("camera.eye", "camera.target", "camera.focal_px", "cases"))
+        if reason:
+            raise ConfigError(file, "camera", reason, ("camera.eye", "camera.target", "camera.focal_px", "cases"))
 
-    def scene(c: Config, sections: dict) -> None:
-        why = _not_a_camera(CameraConfig(**sections["camera"]))
-        if why:
-            raise ConfigError(file, "camera", why)
+        def scene(c: Config, sections: dict) -> None:
+            why = _not_a_camera(CameraConfig(**sections["camera"]))
+            if why:
+                raise ConfigError(file, "camera", why)
 
-    full = dict(cfg.sweep.full).get("axes", ())
-    for prefix, axes in (("sweep.axes", cfg.sweep.axes), ("sweep.full.axes", full)):
-        try:
-            with on_host():
+        full = dict(cfg.sweep.full).get("axes", ())
+        for prefix, axes in (("sweep.axes", cfg.sweep.axes), ("sweep.full.axes", full)):
+            try:
                 check_scene(cfg, axes, SWEEP_FIELDS, prefix, scene)
-        except Invalid as e:
-            raise ConfigError(file, e.key, e.reason, ("camera",)) from None
+            except Invalid as e:
+                raise ConfigError(file, e.key, e.reason, ("camera",)) from None
 
 
 def _not_a_camera(camera) -> str | None:
