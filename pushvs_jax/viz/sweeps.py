@@ -470,7 +470,8 @@ def _pose_region(studies, cfg):
             res = studies[name]
             cls = rollout_classes(res)
             vcfg = _variant_config(res, cfg)
-            key = json.dumps(config_to_dict(vcfg), sort_keys=True, default=str)
+            inputs = {k: v for k, v in config_to_dict(vcfg).items() if k in ("gains", "control", "object", "robots")}
+            key = json.dumps(inputs, sort_keys=True, default=str)  # what (25) and the outline are computed from
             if key not in radii_of:
                 radii_of[key] = _eq25_radii(vcfg)
             radii = radii_of[key]
