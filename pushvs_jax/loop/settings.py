@@ -196,6 +196,9 @@ class LoopSettings:
     # The object's top face, body frame centred at its area centroid G (m), counter-clockwise; () = the box of
     # the rollout's ``box`` size (geometry.centred_polygon, object.polygon).  Static: a new polygon recompiles.
     polygon: tuple[tuple[float, float], ...] = ()
+    # m: the prism's height (object.size's third value), static: the MJX scene's mesh is built from it (the ideal
+    # plant and the camera take the rollout's ``box`` height); unused without a polygon.
+    polygon_height: float = 0.0
     vision_filter: VisionFilter = VisionFilter.NONE  # paper.FILTER
     filter_sigma_px: float = paper.FILTER_SIGMA_PX  # px: the detector noise the filter assumes
     filter_process: float = paper.FILTER_PROCESS  # the filter's process noise, fraction of the predicted motion
@@ -261,8 +264,8 @@ class LoopSettings:
             raise ValueError(f"still_frames must be >= 1, got {self.still_frames!r}")
         if self.polygon:
             object.__setattr__(self, "polygon", tuple((float(x), float(y)) for x, y in self.polygon))
-            if self.backend != "ideal":
-                raise ValueError("polygon: only the ideal plant takes a polygon so far (the MJX scene is a box)")
+            if self.backend == "mjx" and not float(self.polygon_height) > 0:
+                raise ValueError(f"polygon_height must be > 0 for the MJX plant's prism, got {self.polygon_height!r}")
             if self.feature_kind == FeatureKind.TEXTURE and int(self.feature_count) < self.n_vertices:
                 raise ValueError(f"feature_count must be >= the polygon's {self.n_vertices} vertices, got {self.feature_count}")
             if self.n_features < 4:

@@ -29,11 +29,15 @@ tipping, and NaN; ranked by ``failures.MJX_PRIORITY`` (cause before consequence)
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
+from typing import NamedTuple
 
+import jax
 import jax.numpy as jnp
 import mujoco
 
 from .. import paper
+from ..control.contacts import edge_normals
 from ..failures import MJX_PRIORITY, Failure, first_failure
 from ..geometry import direction, norm, rot2
 from . import mjx_plant as M
@@ -49,9 +53,15 @@ MAX_ACCEL = 0.5  # m/s^2: the robots ramp their speed (quasi-static pushing, no 
 
 
 @functools.cache
-def base_mj_model() -> mujoco.MjModel:
-    """The host-side MjModel (numpy); converted to an MJX model inside each trace."""
-    return M.load_model()
+def base_mj_model(polygon: tuple[tuple[float, float], ...] = (), height: float = 0.0) -> mujoco.MjModel:
+    """The host-side MjModel (numpy); converted to an MJX model inside each trace.
+
+    polygon: () the XML's box; else the prism of that top face (body frame about G) and ``height`` (m): the box
+    geom becomes a convex mesh (``mjx_plant.add_prism``).
+    """
+    if not polygon:
+        return M.load_model()
+    return M.load_model(polygon=polygon, box_size=(0.0, 0.0, height))
 
 
 def n_physics_steps(camera_dt: float) -> int:
@@ -59,20 +69,78 @@ def n_physics_steps(camera_dt: float) -> int:
     return max(1, round(camera_dt / float(base_mj_model().opt.timestep)))
 
 
+class Outline(NamedTuple):
+    """The object's outline as the failure checks see it (body frame), for bumper tips (2, 2).
+
+    gaps(tip) -> (2,)                   distance of each tip from the outline (2-D; < 0 inside)
+    face_coords(tip) -> ((2,), (2,))    per robot: the tip's distance behind its face along the face's outward
+                                        normal (m, > 0 separated), and how far beyond the face's nearer end it
+                                        is along the face (m, > 0 slid off); each robot's face is the one its
+                                        start contact is on
+    """
+
+    gaps: Callable[[jax.Array], jax.Array]
+    face_coords: Callable[[jax.Array], tuple[jax.Array, jax.Array]]
+
+
+def box_outline(half, c0) -> Outline:
+    """The box's outline (half sizes (2,)); the faces of the start contacts c0 (2, 2)."""
+    # Each robot's face, from its start contact: the body axis it is most "out" along, and the side.
+    on_x = jnp.abs(c0[:, 0]) / half[0] >= jnp.abs(c0[:, 1]) / half[1]
+    normal_axis = jnp.where(on_x, 0, 1)
+    side = jnp.sign(jnp.take_along_axis(c0, normal_axis[:, None], axis=1)[:, 0])
+
+    def gaps(tip):
+        q = jnp.abs(tip) - half
+        outside = jnp.sqrt(jnp.sum(jnp.maximum(q, 0.0) ** 2, axis=1))
+        return outside + jnp.minimum(jnp.max(q, axis=1), 0.0)
+
+    def face_coords(tip):
+        normal = jnp.take_along_axis(tip, normal_axis[:, None], axis=1)[:, 0]
+        along = jnp.take_along_axis(tip, (1 - normal_axis)[:, None], axis=1)[:, 0]
+        return side * normal - half[normal_axis], jnp.abs(along) - half[1 - normal_axis]
+
+    return Outline(gaps, face_coords)
+
+
+def prism_outline(shape: M.Prism, c0) -> Outline:
+    """A prism's outline (``mjx_plant.prism``); the faces of the start contacts c0 (2, 2) (``mjx_plant.prism_faces``)."""
+    a = jnp.asarray(shape.outline, c0.dtype)
+    b = jnp.roll(a, -1, axis=0)
+    n, c = edge_normals(a)
+    length = norm(b - a, axis=1)
+    t = (b - a) / length[:, None]
+    _, edge = M.prism_faces(shape, c0)
+
+    def gaps(tip):
+        inside = jnp.max(tip @ n.T - c, axis=1)  # < 0 inside: minus the distance to the nearest edge line
+        s = jnp.clip(jnp.einsum("pvi,vi->pv", tip[:, None, :] - a[None], t), 0.0, length)
+        outside = jnp.min(norm(tip[:, None, :] - a[None] - s[..., None] * t[None], axis=2), axis=1)
+        return jnp.where(inside > 0, outside, inside)
+
+    def face_coords(tip):
+        behind = jnp.sum(tip * n[edge], axis=1) - c[edge]
+        s = jnp.sum((tip - a[edge]) * t[edge], axis=1)
+        return behind, jnp.maximum(-s, s - length[edge])
+
+    return Outline(gaps, face_coords)
+
+
 def make_plant(p, settings, start, delta, pp_true, faces) -> Plant:
     """The MJX plant of one rollout (the arguments of ``sim.plant.PlantFactory``; ``faces`` unused)."""
-    mj = base_mj_model()
+    mj = base_mj_model(settings.polygon, settings.polygon_height)
+    shape = M.prism(mj)
     model = M.with_params(
         M.put_model(mj),
         mu_f=p.mu_f,
         mu_c=p.mu_c,
-        box_size=p.box,
+        box_size=p.box if shape is None else None,  # a prism's mesh is fixed (its size is not per rollout)
         box_mass=p.mass,
         max_speed=jnp.minimum(p.max_speed, settings.mjx_speed_cap),
         max_turn=p.max_turn,
     )
     n_phys = n_physics_steps(settings.camera_dt)
-    data0 = M.init_state(model, start, delta, pp_true.r, settings.robot_radius, p.box)
+    data0 = M.init_state(model, start, delta, pp_true.r, settings.robot_radius, p.box if shape is None else None)
 
     def contact_body(data):
         pose = M.object_pose(data)
@@ -81,25 +149,13 @@ def make_plant(p, settings, start, delta, pp_true, faces) -> Plant:
         return (tip - pose[:2]) @ rot2(pose[2])  # world -> body
 
     c0 = contact_body(data0)
-    half = 0.5 * p.box[:2]
-    # Each robot's face, from its start contact: the body axis it is most "out" along, and the side.
-    on_x = jnp.abs(c0[:, 0]) / half[0] >= jnp.abs(c0[:, 1]) / half[1]
-    normal_axis = jnp.where(on_x, 0, 1)
-    side = jnp.sign(jnp.take_along_axis(c0, normal_axis[:, None], axis=1)[:, 0])
+    outline = box_outline(0.5 * p.box[:2], c0) if shape is None else prism_outline(shape, c0)
 
     def gaps(data):
-        """Distance of each bumper tip from the box outline (2-D, body frame; < 0 inside)."""
-        q = jnp.abs(contact_body(data)) - half
-        outside = jnp.sqrt(jnp.sum(jnp.maximum(q, 0.0) ** 2, axis=1))
-        return outside + jnp.minimum(jnp.max(q, axis=1), 0.0)
+        return outline.gaps(contact_body(data))
 
     def face_coords(data):
-        """Per robot: the tip's distance behind its face along the face's outward normal (m, > 0 separated),
-        and how far beyond the face's nearer end it is along the face (m, > 0 slid off)."""
-        tip = contact_body(data)
-        normal = jnp.take_along_axis(tip, normal_axis[:, None], axis=1)[:, 0]
-        along = jnp.take_along_axis(tip, (1 - normal_axis)[:, None], axis=1)[:, 0]
-        return side * normal - half[normal_axis], jnp.abs(along) - half[1 - normal_axis]
+        return outline.face_coords(contact_body(data))
 
     grace = settings.pull_grace
     regain = settings.contact_semantics == "regain"

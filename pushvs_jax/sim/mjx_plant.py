@@ -49,7 +49,8 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
-from ..geometry import direction, motion_frame, rot2
+from ..control.contacts import edge_normals
+from ..geometry import centred_polygon, direction, motion_frame, polygon_problem, rot2
 
 
 def _import_mjx():
@@ -202,6 +203,7 @@ def load_model(
     turn_gain: float | None = None,
     bumper_solref=None,
     floor_solref=None,
+    polygon=None,
 ) -> mujoco.MjModel:
     """The scene as a compiled MjModel; every keyword overrides the XML's value (None: keep it).
 
@@ -213,6 +215,12 @@ def load_model(
     joint (0 in the XML).  cone="elliptic" makes the floor pair condim 3 with
     the small friction ELLIPTIC_FLOOR_MU (MJX has no condim-1 contact with
     elliptic cones); the floor's Coulomb friction is mjx_plant's either way.
+
+    polygon: a convex prism instead of the box (``add_prism``): its top and
+    bottom faces (vertices (V, 2), counter-clockwise, m; taken about their
+    area centroid) and the height box_size[2] (the XML's 0.5 m without
+    box_size; box_size's width and depth are not used); box_mass its mass
+    (MuJoCo computes the inertia from the mesh).  None or empty: the box.
     """
     spec = mujoco.MjSpec.from_file(str(XML_PATH))
     o = spec.option
@@ -237,7 +245,10 @@ def load_model(
     if mu_c is not None:
         for i in range(2):
             spec.pair(f"bumper{i}_box").friction[:2] = mu_c
-    if box_size is not None:
+    if polygon is not None and len(polygon):
+        height = 2.0 * float(g.size[2]) if box_size is None else float(box_size[2])
+        add_prism(spec, polygon, height)
+    elif box_size is not None:
         size = np.asarray(box_size, float)
         g.size = 0.5 * size
         spec.body("box").pos = [0.0, 0.0, 0.5 * size[2]]
@@ -274,6 +285,77 @@ def load_model(
     return m
 
 
+PRISM_MESH = "prism"  # the mesh of the box geom when the object is a prism (``add_prism``)
+
+
+def add_prism(spec: mujoco.MjSpec, polygon, height: float) -> None:
+    """Make the scene's object a convex prism: the box geom becomes a mesh of the polygon's bottom and top faces.
+
+    polygon: vertices (V, 2), counter-clockwise, m (taken about their area centroid G, the body origin);
+    height: m.  The mesh is the 2V vertices at z = -height/2 and +height/2 (body frame); MuJoCo takes their
+    convex hull for the collisions (plane-mesh for the floor, sphere-mesh for the bumpers) and the inertia
+    from the mesh with the geom's mass.  The body's origin is at G, height/2 above the floor.
+    """
+    reason = polygon_problem(polygon)
+    if reason:
+        raise ValueError(f"polygon: {reason}")
+    if not height > 0:
+        raise ValueError(f"a prism's height must be > 0, got {height!r}")
+    xy = np.asarray(centred_polygon(polygon), np.float64)
+    z = np.full((len(xy), 1), 0.5 * height)
+    mesh = spec.add_mesh()
+    mesh.name = PRISM_MESH
+    mesh.uservert = np.concatenate([np.c_[xy, -z], np.c_[xy, z]]).reshape(-1).tolist()
+    g = spec.geom("box_geom")
+    g.type = mujoco.mjtGeom.mjGEOM_MESH
+    g.meshname = PRISM_MESH
+    spec.body("box").pos = [0.0, 0.0, 0.5 * height]
+
+
+class Prism(NamedTuple):
+    """A prism's shape as the model holds it (static numpy, body frame, from the mesh).
+
+    outline  (V, 2) bottom face, counter-clockwise (the polygon about its area centroid G)
+    height   m
+    k2       m^2, the polar radius of gyration squared about G (I_zz / mass of a uniform prism)
+    """
+
+    outline: np.ndarray
+    height: float
+    k2: float
+
+
+def prism(model) -> Prism | None:
+    """The object's prism (``add_prism``) read from the model's mesh, or None for the box.
+
+    Works on an MjModel and an mjx.Model alike (geom_type and the mesh arrays are static in both).  The mesh
+    vertices are in MuJoCo's mesh frame (its inertial frame); mesh_pos / mesh_quat put them in the body frame
+    (the box geom has no pose of its own).
+    """
+    g = LAYOUT.box_geom
+    if int(model.geom_type[g]) != int(mujoco.mjtGeom.mjGEOM_MESH):
+        return None
+    k = int(model.geom_dataid[g])
+    a, n = int(model.mesh_vertadr[k]), int(model.mesh_vertnum[k])
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, np.asarray(model.mesh_quat[k], np.float64))
+    v = np.asarray(model.mesh_vert[a : a + n], np.float64) @ rot.reshape(3, 3).T + np.asarray(model.mesh_pos[k], np.float64)
+    outline = v[v[:, 2] < 0, :2]  # add_prism's bottom face, in its (counter-clockwise) order
+    if _shoelace(outline)[0] < 0:  # not that order: sort counter-clockwise about the vertices' mean
+        mid = outline.mean(axis=0)
+        outline = outline[np.argsort(np.arctan2(outline[:, 1] - mid[1], outline[:, 0] - mid[0]))]
+    area, polar = _shoelace(outline)
+    return Prism(outline, float(v[:, 2].max() - v[:, 2].min()), polar / area)
+
+
+def _shoelace(a: np.ndarray) -> tuple[float, float]:
+    """(signed area, polar second moment of area about the origin) of the polygon a (V, 2)."""
+    x, y = a[:, 0], a[:, 1]
+    xn, yn = np.roll(x, -1), np.roll(y, -1)
+    cross = x * yn - xn * y
+    return float(np.sum(cross) / 2.0), float(np.sum(cross * (x * x + x * xn + xn * xn + y * y + y * yn + yn * yn)) / 12.0)
+
+
 def put_model(m: mujoco.MjModel) -> mjx.Model:
     """The model on the device (MJX's JAX implementation; its solver settings are m.opt's)."""
     return mjx.put_model(m, impl="jax")
@@ -287,6 +369,27 @@ def _box_fields(model: mjx.Model, mu_f, mu_c, box_size, box_mass, max_speed, max
         out["geom_friction"] = model.geom_friction.at[L.box_geom, 0].set(mu_f)
     if mu_c is not None:
         out["pair_friction"] = model.pair_friction.at[np.array(L.bumper_pairs), :2].set(mu_c)
+    if prism(model) is not None:
+        out.update(_prism_fields(model, box_size, box_mass))
+    else:
+        out.update(_cuboid_fields(model, box_size, box_mass))
+    if max_speed is not None or max_turn is not None:
+        cr = model.actuator_ctrlrange
+        for a in L.robot_act:
+            if max_speed is not None:
+                v = jnp.asarray(max_speed, cr.dtype)
+                cr = cr.at[a : a + 2].set(jnp.stack([-v, v])[None, :])
+            if max_turn is not None:
+                w = jnp.asarray(max_turn, cr.dtype)
+                cr = cr.at[a + 2].set(jnp.stack([-w, w]))
+        out["actuator_ctrlrange"] = cr
+    return out
+
+
+def _cuboid_fields(model: mjx.Model, box_size, box_mass) -> dict:
+    """The box's fields of one rollout's size (3,) and mass: its geom's size and bounds, its inertia and weights."""
+    L = LAYOUT
+    out = {}
     if box_size is not None:
         half = 0.5 * jnp.asarray(box_size, model.geom_size.dtype)
         out["geom_size"] = model.geom_size.at[L.box_geom].set(half)
@@ -308,17 +411,27 @@ def _box_fields(model: mjx.Model, mu_f, mu_c, box_size, box_mass, max_speed, max
         out["dof_invweight0"] = dof.at[L.box_qvel + 3 : L.box_qvel + 6].set(inv_rot)
         stm = model.body_subtreemass.at[L.box_body].set(mass)
         out["body_subtreemass"] = stm.at[0].set(jnp.sum(stm[1:]))
-    if max_speed is not None or max_turn is not None:
-        cr = model.actuator_ctrlrange
-        for a in L.robot_act:
-            if max_speed is not None:
-                v = jnp.asarray(max_speed, cr.dtype)
-                cr = cr.at[a : a + 2].set(jnp.stack([-v, v])[None, :])
-            if max_turn is not None:
-                w = jnp.asarray(max_turn, cr.dtype)
-                cr = cr.at[a + 2].set(jnp.stack([-w, w]))
-        out["actuator_ctrlrange"] = cr
     return out
+
+
+def _prism_fields(model: mjx.Model, box_size, box_mass) -> dict:
+    """A prism's fields of one rollout's mass: its inertia and inverse weights scale with the mass (the mesh is
+    fixed: a per-rollout box_size does not apply to it)."""
+    if box_size is not None:
+        raise ValueError("a prism's size is its mesh's (load_model(polygon=...)): pass box_size=None")
+    if box_mass is None:
+        return {}
+    L = LAYOUT
+    mass = jnp.asarray(box_mass, model.body_mass.dtype)
+    scale = mass / model.body_mass[L.box_body]
+    stm = model.body_subtreemass.at[L.box_body].set(mass)
+    return {
+        "body_mass": model.body_mass.at[L.box_body].set(mass),
+        "body_inertia": model.body_inertia.at[L.box_body].multiply(scale),
+        "body_invweight0": model.body_invweight0.at[L.box_body].divide(scale),
+        "dof_invweight0": model.dof_invweight0.at[L.box_qvel : L.box_qvel + 6].divide(scale),
+        "body_subtreemass": stm.at[0].set(jnp.sum(stm[1:])),
+    }
 
 
 def with_params(model: mjx.Model, mu_f=None, mu_c=None, box_size=None, box_mass=None, max_speed=None, max_turn=None):
@@ -330,19 +443,20 @@ def randomize(model: mjx.Model, mu_f, mu_c, box_size, box_mass, max_speed, max_t
     """A batched model over per-rollout parameters, and its ``in_axes`` (the mujoco_playground way).
 
     mu_f, mu_c, box_mass, max_speed, max_turn: (B,) (or scalars, broadcast);
-    box_size: (B, 3) (or (3,)).  Returns ``(batched_model, in_axes)``: the
-    varied fields carry a leading batch axis (in_axes 0), every other leaf is
-    shared (in_axes None), so ``jax.vmap(f, in_axes=(in_axes, ...))`` works.
+    box_size: (B, 3) (or (3,)); None for a prism (its mesh is fixed).  Returns
+    ``(batched_model, in_axes)``: the varied fields carry a leading batch axis
+    (in_axes 0), every other leaf is shared (in_axes None), so
+    ``jax.vmap(f, in_axes=(in_axes, ...))`` works.
     """
     args = [jnp.asarray(a) for a in (mu_f, mu_c, box_mass, max_speed, max_turn)]
-    size = jnp.asarray(box_size)
+    size = jnp.zeros((1, 3)) if box_size is None else jnp.asarray(box_size)
     n = max([a.shape[0] if a.ndim else 1 for a in args] + [size.shape[0] if size.ndim == 2 else 1])
     args = [jnp.broadcast_to(a, (n,)) for a in args]
     size = jnp.broadcast_to(size, (n, 3))
     mf, mc, mass, vmax, wmax = args
 
     def one(mf, mc, size, mass, vmax, wmax):
-        return _box_fields(model, mf, mc, size, mass, vmax, wmax)
+        return _box_fields(model, mf, mc, None if box_size is None else size, mass, vmax, wmax)
 
     fields = jax.vmap(one)(mf, mc, size, mass, vmax, wmax)
     batched = model.tree_replace(fields)
@@ -387,16 +501,23 @@ def initial_qpos(model: mjx.Model, object_pose, delta, r_contacts, robot_radius=
     rb, off = _nose(model)
     if robot_radius is not None:
         off = jnp.asarray(robot_radius, dt_) - rb
-    half = model.geom_size[L.box_geom] if box_size is None else 0.5 * jnp.asarray(box_size, dt_)
     e, d = motion_frame(delta)
     body = r[:, :1] * e + r[:, 1:] * d  # (2, 2) body-frame contacts
-    # Outward normal of the face each contact is on: the axis it is most "out" along.
-    on_x = jnp.abs(body[:, 0]) / half[0] >= jnp.abs(body[:, 1]) / half[1]
-    n_body = jnp.where(
-        on_x[:, None],
-        jnp.stack([jnp.sign(body[:, 0]), jnp.zeros(2, dt_)], 1),
-        jnp.stack([jnp.zeros(2, dt_), jnp.sign(body[:, 1])], 1),
-    )
+    shape = prism(model)
+    if shape is None:
+        half = model.geom_size[L.box_geom] if box_size is None else 0.5 * jnp.asarray(box_size, dt_)
+        # Outward normal of the face each contact is on: the axis it is most "out" along.
+        on_x = jnp.abs(body[:, 0]) / half[0] >= jnp.abs(body[:, 1]) / half[1]
+        n_body = jnp.where(
+            on_x[:, None],
+            jnp.stack([jnp.sign(body[:, 0]), jnp.zeros(2, dt_)], 1),
+            jnp.stack([jnp.zeros(2, dt_), jnp.sign(body[:, 1])], 1),
+        )
+    else:
+        if box_size is not None:
+            raise ValueError("a prism's size is its mesh's (load_model(polygon=...)): pass box_size=None")
+        n_body, _ = prism_faces(shape, body)
+        half = jnp.full((3,), 0.5 * shape.height, dt_)
     R = rot2(pose[2])
     contact_w = body @ R.T + pose[:2]
     n_w = n_body @ R.T
@@ -410,6 +531,15 @@ def initial_qpos(model: mjx.Model, object_pose, delta, r_contacts, robot_radius=
         a = L.robot_qpos[i]
         qpos = qpos.at[a : a + 3].set(jnp.concatenate([centre[i], heading[i : i + 1]]))
     return qpos
+
+
+def prism_faces(shape: Prism, body):
+    """The face of a prism under each body-frame point (P, 2) on (or near) its outline: the outward unit normals
+    (P, 2) and the edge indices (P,) (edge i runs from outline vertex i to i + 1; ``control.contacts.edge_normals``):
+    the edge whose line the point is farthest outside of (on the outline: the edge it is on)."""
+    n, c = edge_normals(jnp.asarray(shape.outline, body.dtype))
+    edge = jnp.argmax(body @ n.T - c, axis=1)
+    return n[edge], edge
 
 
 def data_at(model: mjx.Model, qpos) -> mjx.Data:
@@ -633,6 +763,9 @@ def distributed_support(model: mjx.Model, data: mjx.Data, grid: int = DEFAULT_SU
     tipping) are cut to 0 and the rest rescaled to N.
     """
     L = LAYOUT
+    shape = prism(model)
+    if shape is not None:
+        return _prism_distributed_support(model, data, shape, grid)
     corners = floor_support(model, data)
     half = model.geom_size[L.box_geom]
     centre = data.geom_xpos[L.box_geom]
@@ -646,6 +779,42 @@ def distributed_support(model: mjx.Model, data: mjx.Data, grid: int = DEFAULT_SU
     rel = (corners.pos - centre) @ R  # world -> body
     cop = corners.normal_force @ rel[:, :2] / jnp.maximum(n_tot, 1e-12)
     w = 1.0 + cop[0] * gx / jnp.mean(gx * gx) + cop[1] * gy / jnp.mean(gy * gy)
+    w = jnp.maximum(w, 0.0)
+    load = n_tot * w / jnp.maximum(jnp.sum(w), 1e-12)
+    return FloorSupport(pos, load, load > 0)
+
+
+def prism_grid(shape: Prism, grid: int) -> np.ndarray:
+    """(K, 2) body-frame support points of a prism's bottom face: the centres of a grid x grid mesh of its
+    bounding box that fall inside the outline (static numpy)."""
+    a = shape.outline
+    lo, hi = a.min(axis=0), a.max(axis=0)
+    u = (np.arange(grid) + 0.5) / grid
+    x, y = np.meshgrid(lo[0] + u * (hi[0] - lo[0]), lo[1] + u * (hi[1] - lo[1]), indexing="ij")
+    pts = np.stack([x.reshape(-1), y.reshape(-1)], 1)
+    n = np.stack([np.roll(a, -1, 0)[:, 1] - a[:, 1], a[:, 0] - np.roll(a, -1, 0)[:, 0]], 1)  # outward edge normals
+    inside = np.all(np.einsum("kvi,vi->kv", pts[:, None, :] - a[None], n) <= 0.0, axis=1)
+    return pts[inside]
+
+
+def _prism_distributed_support(model: mjx.Model, data: mjx.Data, shape: Prism, grid: int) -> FloorSupport:
+    """``distributed_support`` on a prism: the points of ``prism_grid``, under the linear pressure with the corner
+    contacts' load and centre of pressure (the same rule as the box's, for points that are not a centred
+    rectangular grid: w_k = 1 + a . (p_k - p_mean), a = C^-1 (cop - p_mean), C the points' covariance)."""
+    L = LAYOUT
+    corners = floor_support(model, data)
+    pts = prism_grid(shape, grid)
+    mean = pts.mean(axis=0)
+    c_inv = np.linalg.inv((pts - mean).T @ (pts - mean) / len(pts))
+    dt_ = data.qpos.dtype
+    centre = data.xpos[L.box_body]
+    R = data.xmat[L.box_body]
+    body = jnp.asarray(np.c_[pts, np.full(len(pts), -0.5 * shape.height)], dt_)
+    pos = centre + body @ R.T
+    n_tot = jnp.sum(corners.normal_force)
+    rel = (corners.pos - centre) @ R  # world -> body
+    cop = corners.normal_force @ rel[:, :2] / jnp.maximum(n_tot, 1e-12)
+    w = 1.0 + jnp.asarray(pts - mean, dt_) @ (jnp.asarray(c_inv, dt_) @ (cop - jnp.asarray(mean, dt_)))
     w = jnp.maximum(w, 0.0)
     load = n_tot * w / jnp.maximum(jnp.sum(w), 1e-12)
     return FloorSupport(pos, load, load > 0)
@@ -666,9 +835,19 @@ def mu_floor(model: mjx.Model):
 
 
 def friction_eps(model: mjx.Model):
-    """Slip speed (m/s) below which the floor friction is regularized (viscous)."""
+    """Slip speed (m/s) below which the floor friction is regularized (viscous).
+
+    A prism's is raised by max(1, R^2 / (3 k^2)) (R its largest vertex radius, k its polar radius of gyration):
+    its yaw mode on its corners has a rate of at most mu_f g R^2 / (k^2 eps), which for a box (R^2 = 3 k^2) is the
+    3 mu_f g / eps of ``floor_friction``, so no prism's is faster than the box's (a triangle's: 4/3 times eps).
+    """
     g = -model.opt.gravity[2]
-    return FRICTION_EPS_FACTOR * mu_floor(model) * g * model.opt.timestep
+    eps = FRICTION_EPS_FACTOR * mu_floor(model) * g * model.opt.timestep
+    shape = prism(model)
+    if shape is None:
+        return eps
+    r2 = float(np.max(np.sum(shape.outline**2, axis=1)))
+    return eps * max(1.0, r2 / (3.0 * shape.k2))
 
 
 def floor_friction(model: mjx.Model, data: mjx.Data, sup: Support = CORNERS):

@@ -130,6 +130,7 @@ def settings_from_config(cfg: Config, record: bool = True) -> LoopSettings:
         mjx_support_grid=cfg.object.support_grid,
         feature_count=cfg.object.feature_count,
         polygon=centred_polygon(cfg.object.polygon) if cfg.object.polygon else (),
+        polygon_height=float(cfg.object.size[2]) if cfg.object.polygon else 0.0,
         vision_filter=VisionFilter(cfg.vision.filter),
         filter_sigma_px=cfg.vision.filter_sigma_px,
         filter_process=cfg.vision.filter_process,

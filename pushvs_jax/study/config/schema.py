@@ -313,7 +313,7 @@ class ObjectConfig:
         "m",
         "the top face of a convex prism instead of the box: vertices [[x, y], ...] counter-clockwise, at least 3, "
         "taken about their area centroid G; object.size then gives only its height (its third value); "
-        "[] = the box; ideal plant only so far",
+        "[] = the box; on the MJX plant a convex mesh of that prism",
         late=True,
     )
     support: Literal["corners", "distributed"] = _f(
@@ -692,12 +692,7 @@ class Config:
         n = len(self.object.polygon)
         if not n:
             return self
-        if self.run.backend != "ideal":
-            raise Invalid(
-                "only the ideal plant takes a polygon so far (the MJX scene is a box): set run.backend = 'ideal'",
-                "object.polygon",
-                ("run.backend",),
-            )
+        _prism_axes(self)
         feats = {FeatureKind.CORNERS: n, FeatureKind.CORNERS_MIDPOINTS: 2 * n}.get(self.object.features)
         if feats is not None and feats < 4:
             raise Invalid(
@@ -728,6 +723,22 @@ class Config:
     def replace(self, **changes: Any) -> Config:
         """``dataclasses.replace`` on the whole config (sections are replaced whole)."""
         return dataclasses.replace(self, **changes)
+
+
+def _prism_axes(cfg: Config) -> None:
+    """A prism's size is its polygon and its height: no sweep may vary object.size's width or depth (they have no
+    effect), nor, on the MJX plant, its height (the scene's mesh is built once, from object.size's height)."""
+    full = dict(cfg.sweep.full).get("axes", ())
+    fixed = ("object.size.x", "object.size.y") + (("object.size.z",) if cfg.run.backend == "mjx" else ())
+    for prefix, axes in (("sweep.axes", cfg.sweep.axes), ("sweep.full.axes", full)):
+        for key, _, _ in axes:
+            if key in fixed:
+                why = (
+                    "the MJX plant builds the prism's mesh once, from object.size's height"
+                    if key == "object.size.z"
+                    else "a prism's footprint is object.polygon; object.size gives only its height"
+                )
+                raise Invalid(f"{key} cannot be swept with a polygon: {why}", f'{prefix}."{key}"', ("object.polygon",))
 
 
 def above_box(eye: tuple[float, ...], size: tuple[float, ...]) -> str | None:
