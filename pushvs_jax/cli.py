@@ -18,6 +18,7 @@ from ._version import __version__
 from .compile_cache import ENV_VAR, configure_compile_cache, default_cache_dir
 from .failures import FAILURE_NAMES, Outcome
 from .runtime import INTERRUPT_EXIT, STALL_EXIT, Stalled, call_with_limit, exit_now, jaxlib_lapack_deadlock, wait_for_writes
+from .study.cluster import COORDINATOR_TIMEOUT_S, HEARTBEAT_TIMEOUT_S, ClusterError, ProcessesLost, leave, resolve_spec, start
 from .study.config import FIGURE_KINDS, ConfigError, apply_overrides, full_size, load_config, variant_configs
 from .study.experiment import BackendUnavailable, reproduce_paper, require_backend
 from .study.optimize import run_optimize
@@ -131,7 +132,25 @@ def full_sized(cfg, overrides):
     return apply_overrides(cfg, sweep_sets) if sweep_sets else cfg
 
 
+def _process_count() -> int:
+    import jax  # here: `pushvs --help` and `pushvs plot` need not import JAX
+
+    return jax.process_count()
+
+
+def _join_group(args) -> int:
+    """Initialise jax.distributed when this process is one of several (flags, environment, SLURM); its rank."""
+    spec = resolve_spec(args.coordinator, args.num_processes, args.process_id)
+    if spec is None:
+        return 0
+    took = start(spec, args.coordinator_timeout_s, args.heartbeat_timeout_s)
+    where = spec.coordinator or "from SLURM"
+    LOG.info(f"process {spec.process_id} of {spec.num_processes} ({spec.source}; coordinator {where}): joined in {took:.2f} s")
+    return spec.process_id
+
+
 def _run(args) -> int:
+    rank = _join_group(args)  # before any JAX computation
     cfg = _load(args)
     if args.full:
         if not cfg.sweep.full:
@@ -152,6 +171,12 @@ def _run(args) -> int:
         stall_min_s=args.stall_min_s,
         log=LOG.info,  # progress lines: diagnostics (-q silences them); the results below go to stdout
     )
+    if rank != 0:
+        LOG.info(f"process {rank}: done; process 0 prints the results and draws the figures")
+        leave(rank)
+        return 0
+    if _process_count() > 1:
+        leave(rank)  # the others have finished: the results below are process 0's alone
     for name, res in load_study(out).items():
         print("\n".join(_summary_lines(name, res)))
     print(
@@ -308,6 +333,27 @@ def build_parser() -> argparse.ArgumentParser:
         default=STALL_MIN_S,
         metavar="S",
         help=f"... but never before S seconds (default: {STALL_MIN_S:g})",
+    )
+    g = u.add_argument_group(
+        "several processes (jax.distributed; docs/distributed.md)",
+        "one process by default; also from PUSHVS_COORDINATOR, PUSHVS_NUM_PROCESSES, PUSHVS_PROCESS_ID or SLURM",
+    )
+    g.add_argument("--coordinator", metavar="HOST:PORT", default=None, help="address of process 0 (the coordinator)")
+    g.add_argument("--num-processes", type=POSITIVE_INT, metavar="N", default=None, help="the number of processes")
+    g.add_argument("--process-id", type=COUNT, metavar="I", default=None, help="this process's id, 0 .. N-1")
+    g.add_argument(
+        "--coordinator-timeout-s",
+        type=POSITIVE,
+        metavar="S",
+        default=COORDINATOR_TIMEOUT_S,
+        help=f"give up when the coordinator does not answer or not every process joins within S s (default: {COORDINATOR_TIMEOUT_S})",
+    )
+    g.add_argument(
+        "--heartbeat-timeout-s",
+        type=POSITIVE,
+        metavar="S",
+        default=HEARTBEAT_TIMEOUT_S,
+        help=f"a process silent for S s counts as dead; the others finish without it (default: {HEARTBEAT_TIMEOUT_S})",
     )
     u.set_defaults(func=_run)
 
@@ -481,9 +527,12 @@ def main(argv=None) -> int:
     except ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    except (BackendUnavailable, RunDirConflict, RunDirError) as e:  # RunDirError: a damaged run or --out, one line
+    except (BackendUnavailable, RunDirConflict, RunDirError, ClusterError) as e:  # RunDirError: a damaged run or --out
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except ProcessesLost as e:
+        print(f"error: {e}", file=sys.stderr)
+        return STALL_EXIT
     except Stalled as e:
         print(f"\nerror: {e}", file=sys.stderr)
         exit_now(STALL_EXIT)

@@ -154,12 +154,13 @@ def claim_owner(path: Path) -> dict | None:
     return {"pid": pid, "host": host}
 
 
-def claim(path: Path, lock: Path) -> dict | None:
+def claim(path: Path, lock: Path, tag: dict | None = None) -> dict | None:
     """Claim the work of ``path`` (a claim file) for this process; None on success, else the live owner.
 
     Claims are made under an exclusive ``flock`` of the file ``lock`` (one
     per directory of claims), so two processes never both take one (a stale
-    claim included); the claim file holds this process's pid and host.
+    claim included); the claim file holds this process's pid and host, and
+    ``tag`` (e.g. its process id in a group) for whoever reads it.
     """
     path = Path(path)
     with open(lock, "a") as f:
@@ -169,7 +170,7 @@ def claim(path: Path, lock: Path) -> dict | None:
             if owner is not None:
                 return owner
             tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
-            tmp.write_text(json.dumps({"pid": os.getpid(), "host": socket.gethostname()}))
+            tmp.write_text(json.dumps({"pid": os.getpid(), "host": socket.gethostname(), **(tag or {})}))
             os.replace(tmp, path)
             return None
         finally:

@@ -30,10 +30,13 @@ Reproducibility: a rollout's pixel-noise key is ``fold_in(PRNGKey(run.seed),
 row)`` and the distribution axes are drawn from ``default_rng([sweep.seed,
 axis])``, so results do not depend on the chunk size or the device count.
 
-Multi-host: call ``jax.distributed.initialize()`` in each process before
-``run_sweep``; ``jax.devices()`` then spans every host and the mesh shards
-over all of them (each process must see the same ``out_dir``; only process 0
-writes).  Not tested here.
+Several processes (``pushvs run --coordinator ...``, docs/distributed.md):
+after ``jax.distributed`` is initialised (``study.cluster.start``) each process
+runs whole chunks on its own devices, its row of one mesh over every
+process's devices (``global_mesh``), taking them one at a time from a counter
+in the coordinator's key-value store, and writes them itself; process 0
+prepares the directory, hands out the list of chunks to compute and waits for
+the others at the end.  The results do not depend on the process count.
 """
 
 from __future__ import annotations
@@ -54,6 +57,7 @@ from tqdm import tqdm
 from ..loop import batched_rollout
 from ..runtime import Stalled, call_with_limit
 from .build import params_for_rows, params_from_config, settings_from_config
+from .cluster import Group, Plan, ProcessesLost
 from .config import Config, config_hash, config_to_dict, variant_configs
 from .io import (
     arrays_digest,
@@ -78,6 +82,7 @@ __all__ = [
     "check_chunk",
     "check_writable",
     "design",
+    "global_mesh",
     "load_results",
     "load_study",
     "params_for_rows",
@@ -404,8 +409,14 @@ def run_sweep(
     longer runs on this host: a run killed outright) is taken over; a claim
     of another host, or of a pid that another process has since been given,
     is respected until its file is removed by hand (the waiting run names
-    it).  The lock file is ``.claims.lock`` in the run directory.  Only
-    single-process runs claim (multi-host runs compute every chunk).
+    it).  The lock file is ``.claims.lock`` in the run directory.
+
+    In a process group (``jax.distributed`` initialised, docs/distributed.md)
+    process 0 prepares the directory and publishes the chunks to compute;
+    every process takes them one at a time from a shared counter, claims
+    (its claims also name its process id) and writes them, and process 0
+    returns once every live process is done (``ProcessesLost``, with the
+    finished chunks on disk, if some stopped).
 
     max_chunks: stop after computing this many new chunks (for tests and staged runs).
     stall_factor, stall_min_s: a chunk that has not returned after
@@ -425,16 +436,75 @@ def run_sweep(
     check_writable(out)
     chunks_dir = out / CHUNKS
     h = config_hash(cfg)
-    man_path = out / MANIFEST
-    damaged = _prepare_dir(cfg, out, h, restart, log)
+    group = Group() if jax.process_count() > 1 else None
+    lead = group is None or group.rank == 0  # the process that prepares the directory and reports
+    damaged = _prepare_dir(cfg, out, h, restart, log) if lead else False
 
     keys, values, case_idx = design(cfg)
     n = len(case_idx)
-    devices = list(devices if devices is not None else jax.devices())
+    if devices is None:
+        devices = list(global_mesh().local_mesh.devices.flat) if group is not None else jax.devices()
+    devices = list(devices)
     nd = len(devices)
     size = cfg.sweep.chunk
     size = int(math.ceil(size / nd) * nd)  # a multiple of the device count
     n_chunks = math.ceil(n / size)
+    if lead:
+        todo = _write_manifest(cfg, out, h, (keys, values, case_idx), size, damaged, log)
+        if group is not None:
+            group.publish(Plan(h, todo))
+    else:
+        assert group is not None
+        todo = group.plan(h).todo
+    where = f"{nd} {devices[0].platform} device(s)"
+    if group is not None:
+        where = f"{group.n} processes x {where} each"
+    if lead:
+        log(f"pushvs run: {n} rollouts in {n_chunks} chunks of {size} on {where}; {n_chunks - len(todo)} chunks already done")
+    if not todo and group is None:
+        return out
+    runner = _ChunkRunner(cfg, out, keys, values, case_idx, size, devices, log, progress)
+    runner.limits = (stall_factor, stall_min_s, compile_limit_s)
+    runner.done_rollouts = n - sum(len(_chunk_rows(k, size, n)) for k in todo)
+    runner.n_chunks, runner.left = n_chunks, len(todo)
+    queue = _ChunkQueue(todo, group)
+    waiting: dict[int, dict] = {}  # chunk -> the live run that claimed it
+    deadline = None
+    tag = {"process": group.rank, "processes": group.n} if group is not None else None
+    try:
+        while queue.pending() or waiting:
+            if not queue.items:
+                deadline = _wait_for_claims(runner, waiting, queue.items, deadline, claim_wait_s, h)
+                continue
+            if max_chunks is not None and runner.computed >= max_chunks:
+                break
+            k = queue.items.pop(0)
+            owner = claim(_claim_path(chunks_dir, k), out / CLAIMS_LOCK, tag)
+            if owner is not None:
+                _log.debug("chunk %d is claimed by pid %s on %s: skipped for now", k, owner["pid"], owner["host"])
+                waiting[k] = owner
+                continue
+            try:
+                path = chunk_path(chunks_dir, k)
+                if path.exists() and check_chunk(path, _chunk_rows(k, size, n), h)[1] is None:
+                    runner.finished_elsewhere(k)  # written by another run since the scan
+                    continue
+                runner.run(k, h)
+            finally:
+                release(_claim_path(chunks_dir, k))
+    finally:
+        runner.close()
+    if group is not None:
+        _finish_group(group, runner, out, log)
+    return out
+
+
+def _write_manifest(cfg: Config, out: Path, h: str, table, size: int, damaged: bool, log) -> list[int]:
+    """Write the manifest and the design of the run in ``out``; returns the chunks still to compute."""
+    keys, values, case_idx = table
+    n = len(case_idx)
+    n_chunks = math.ceil(n / size)
+    devices = jax.devices()  # every process's, in a group
     manifest = {
         "config_hash": h,
         "config": config_to_dict(cfg),
@@ -447,50 +517,64 @@ def run_sweep(
         "platform": devices[0].platform,
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
     }
+    if jax.process_count() > 1:
+        manifest["processes"] = jax.process_count()
+    man_path = out / MANIFEST
     if man_path.exists() and not damaged:  # same config (checked above): keep the run's creation time
         manifest["created"] = _read_json(man_path).get("created", manifest["created"])
-    todo = _scan(chunks_dir, n_chunks, size, n, h, damaged, log)
+    todo = _scan(out / CHUNKS, n_chunks, size, n, h, damaged, log)
     write_json_atomic(man_path, manifest)
     write_npz_atomic(out / "design.npz", {"values": values, "case": case_idx, "axes": np.asarray(keys, dtype=str)})
-    log(
-        f"pushvs run: {n} rollouts in {n_chunks} chunks of {size} on {nd} {devices[0].platform} device(s); "
-        f"{n_chunks - len(todo)} chunks already done"
-    )
-    if not todo:
-        return out
-    runner = _ChunkRunner(cfg, out, keys, values, case_idx, size, devices, log, progress)
-    runner.limits = (stall_factor, stall_min_s, compile_limit_s)
-    runner.done_rollouts = n - sum(len(_chunk_rows(k, size, n)) for k in todo)
-    runner.n_chunks, runner.left = n_chunks, len(todo)
-    use_claims = jax.process_count() == 1
-    queue: list[int] = list(todo)
-    waiting: dict[int, dict] = {}  # chunk -> the live run that claimed it
-    deadline = None
-    try:
-        while queue or waiting:
-            if not queue:
-                deadline = _wait_for_claims(runner, waiting, queue, deadline, claim_wait_s, h)
-                continue
-            if max_chunks is not None and runner.computed >= max_chunks:
-                break
-            k = queue.pop(0)
-            owner = claim(_claim_path(chunks_dir, k), out / CLAIMS_LOCK) if use_claims else None
-            if owner is not None:
-                _log.debug("chunk %d is claimed by pid %s on %s: skipped for now", k, owner["pid"], owner["host"])
-                waiting[k] = owner
-                continue
-            try:
-                path = chunk_path(chunks_dir, k)
-                if path.exists() and check_chunk(path, _chunk_rows(k, size, n), h)[1] is None:
-                    runner.finished_elsewhere(k)  # written by another run since the scan
-                    continue
-                runner.run(k, h)
-            finally:
-                if use_claims:
-                    release(_claim_path(chunks_dir, k))
-    finally:
-        runner.close()
-    return out
+    return todo
+
+
+def global_mesh() -> jax.sharding.Mesh:
+    """One mesh over every process's devices: axis ``process`` (one row per process), axis ``batch`` (its devices).
+
+    A process runs its chunks on its own row (``global_mesh().local_mesh``):
+    the rollouts of a chunk are sharded over that row's ``batch`` axis, and
+    chunks never span processes, so no collective crosses a process.
+    """
+    rows = [[d for d in jax.devices() if d.process_index == p] for p in range(jax.process_count())]
+    if len({len(r) for r in rows}) != 1:
+        counts = ", ".join(f"process {p}: {len(r)}" for p, r in enumerate(rows))
+        raise RunDirError(f"the processes have different numbers of devices ({counts}): give each the same number")
+    return jax.sharding.Mesh(np.asarray(rows), ("process", "batch"))
+
+
+class _ChunkQueue:
+    """The chunks this process computes next: all of the plan (one process), or in a group one index at a time
+    from the group's shared counter; ``items`` also takes back chunks whose claims went away unfinished."""
+
+    def __init__(self, todo: list[int], group: Group | None) -> None:
+        self.todo, self.group = todo, group
+        self.items: list[int] = list(todo) if group is None else []
+        self.drawn = group is None  # the shared counter is past the end of the plan
+
+    def pending(self) -> bool:
+        if not self.items and not self.drawn:
+            assert self.group is not None
+            i = self.group.take()
+            if i < len(self.todo):
+                self.items.append(self.todo[i])
+            else:
+                self.drawn = True
+        return bool(self.items)
+
+
+def _finish_group(group: Group, runner: _ChunkRunner, out: Path, log) -> None:
+    """The end of a group's run: every process says it is done; process 0 waits for the live ones and checks."""
+    log(f"process {group.rank} of {group.n}: {runner.computed} chunks computed")
+    lost = group.finish(runner.computed)
+    if group.rank != 0:
+        return
+    missing = [k for k in range(runner.n_chunks) if not chunk_path(out / CHUNKS, k).exists()]
+    if lost:
+        raise ProcessesLost(
+            f"process(es) {', '.join(map(str, lost))} of {group.n} stopped before finishing: {len(missing)} of "
+            f"{runner.n_chunks} chunks are missing in {out}; run the same command again (any number of processes) "
+            "to compute them"
+        )
 
 
 def _wait_for_claims(runner, waiting: dict, queue: list, deadline, claim_wait_s, h: str):
@@ -591,8 +675,7 @@ class _ChunkRunner:
         arrays["_peak_bytes"] = np.asarray(peak_device_bytes(self.devices))
         arrays["_config_hash"] = np.asarray(h)
         arrays["_sha256"] = np.asarray(arrays_digest(arrays))
-        if jax.process_index() == 0:
-            write_npz_atomic(chunk_path(self.out / CHUNKS, k), arrays)
+        write_npz_atomic(chunk_path(self.out / CHUNKS, k), arrays)
         self.computed += 1
         self.left -= 1
         _log.debug("chunk %d written (%d rollouts, %.2f s)", k, int(valid.sum()), wall)
