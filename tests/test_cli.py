@@ -65,15 +65,30 @@ def test_reproduce_paper_writes_its_files(tmp_path, capsys):
         assert z[k].shape == s, k
 
 
+# The MJX command's run pushes a pentagon (object.polygon: the scene's convex mesh prism, docs/shapes.md); the
+# MJX box is held to its golden runs by tests/test_golden.py, so one MJX compile here covers both the command's
+# files and the prism's closed loop.
+MJX_PENTAGON = "[[0.5, 0.0], [0.15, 0.48], [-0.4, 0.3], [-0.4, -0.3], [0.15, -0.48]]"
+
+
 @pytest.mark.timeout(1200)  # among the heaviest tests (see tests/README.md)
 def test_mjx_backend_writes_the_same_files(tmp_path):
     out = tmp_path / "mjx"
-    r = pushvs("reproduce-paper", "--backend", "mjx", "--out", str(out), "--set", "run.horizon_s=2")
+    r = pushvs(
+        "reproduce-paper", "--backend", "mjx", "--out", str(out), "--set", "run.horizon_s=2",
+        "--set", f"object.polygon={MJX_PENTAGON}",
+    )
     assert r.returncode == 0, r.stderr
     doc = json.loads((out / "summary.json").read_text())
     assert doc["backend"] == "mjx" and len(doc["cases"]) == 3
+    assert len(doc["config"]["object"]["polygon"]) == 5
     z = np.load(out / "trajectories.npz")
     assert z["object_pose"].shape[0] == 3 and z["robot_pose"].shape[2:] == (2, 3)
+    # the prism was pushed: no NaN, no physics failure, and each object moved in the 2 s
+    assert np.all(np.isfinite(z["object_pose"][z["valid"]])) and np.all(np.isfinite(z["robot_pose"][z["valid"]]))
+    assert all(c["failure"] in ("none", "not_converged") for c in doc["cases"]), [c["failure"] for c in doc["cases"]]
+    moved = [np.hypot(*(z["object_pose"][i][z["valid"][i]][-1, :2] - z["object_pose"][i, 0, :2])) for i in range(3)]
+    assert min(moved) > 0.05, moved
     for name in ["fig6_paths", "fig7_speeds", "fig8_states", "camera_view"]:
         assert (out / f"{name}.png").exists()
     # without a preset named, the MJX reproduction uses the sticking-contact law, runs the same

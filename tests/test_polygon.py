@@ -1,4 +1,4 @@
-"""Convex prisms (object.polygon) on the ideal plant: the refused polygons, the features and the support of a
+"""Convex prisms (object.polygon), mostly on the ideal plant: the refused polygons, the features and the support of a
 polygon, and the rollout, which must not depend on where the vertex list starts."""
 
 from __future__ import annotations
@@ -10,8 +10,6 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 import pytest
-
-from pushvs_jax.cli import main
 from pushvs_jax.geometry import box_corners, centred_polygon, polygon_area_centroid, polygon_problem
 from pushvs_jax.sim.ideal import friction_radius, polygon_friction_radius
 from pushvs_jax.sim.scene import box_features, object_features_world, polygon_features
@@ -63,7 +61,6 @@ def test_good_polygons_pass_and_are_centred_at_their_area_centroid():
             "object.feature_count",
             ">= 5",
         ),
-        (f'[run]\nbackend = "mjx"\n[object]\npolygon = {BOX}\n', "object.polygon", "only the ideal plant"),
     ],
 )
 def test_the_config_names_the_key_and_the_reason(body, key, words):
@@ -72,10 +69,17 @@ def test_the_config_names_the_key_and_the_reason(body, key, words):
     assert e.value.key == key and words in str(e.value)
 
 
-def test_a_polygon_on_mjx_exits_2_before_any_work(tmp_path, capsys):
-    rc = main(["reproduce-paper", "--backend", "mjx", "--set", f"object.polygon={BOX}", "--out", str(tmp_path / "o")])
-    assert rc == 2 and "object.polygon" in capsys.readouterr().err
-    assert not (tmp_path / "o" / "summary.json").exists()
+def test_a_polygon_on_mjx_is_taken_and_builds_its_prism():
+    """The MJX plant takes a polygon (it refused one before its scene had a mesh): the settings carry the polygon
+    and its height, and the plant's scene is the prism of that polygon (tests/test_mjx_prism.py checks the scene,
+    tests/test_cli.py::test_mjx_backend_writes_the_same_files runs the paper's cases on a pentagon)."""
+    from pushvs_jax.sim.mjx_adapter import base_mj_model
+    from pushvs_jax.sim.mjx_plant import prism
+    from pushvs_jax.study.build import settings_from_config
+
+    s = settings_from_config(loads_config(f'[run]\nbackend = "mjx"\n[object]\npolygon = {PENTAGON}\n'))
+    assert s.backend == "mjx" and s.polygon == centred_polygon(PENTAGON) and s.polygon_height == 0.5
+    np.testing.assert_allclose(prism(base_mj_model(s.polygon, s.polygon_height)).outline, s.polygon, atol=1e-6)
 
 
 def test_polygon_features_and_support():

@@ -1,7 +1,7 @@
 """The MJX plant behind the loop's plant interface (``run.backend = "mjx"``; ``sim.plant`` registers it by name).
 
-Per rollout, the base model gets that rollout's friction values, box size and
-mass and actuator limits (``mjx_plant.with_params``; under the loop's vmap
+Per rollout, the base model gets that rollout's friction values, box size (a
+prism's mesh, ``settings.polygon`` and ``polygon_height``, is fixed) and mass and actuator limits (``mjx_plant.with_params``; under the loop's vmap
 this is the batched model), the box and the robots are put at their contacts,
 and each camera frame runs ``n_physics_steps`` physics steps under the held
 commands.  The robots' speed limit is the configured one capped at

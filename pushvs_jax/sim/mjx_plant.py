@@ -12,13 +12,14 @@ its hinge angle.  Robot 0 is the left pusher, robot 1 the right one.
 
 API
 ---
-``load_model(**overrides) -> mujoco.MjModel``   the scene, with overrides
+``load_model(**overrides) -> mujoco.MjModel``   the scene, with overrides (``polygon``: a convex prism, ``add_prism``)
+``prism(model) -> Prism | None``                its outline, height, k^2 (None: the box); ``prism_faces``, ``prism_grid``
 ``put_model(m) -> mjx.Model``                   on the device, impl="jax"
 ``randomize(model, mu_f, mu_c, box_size, box_mass, max_speed, max_turn)``
                                                 -> (batched model, in_axes)
 ``with_params(model, ...)``                     one rollout's model; ``limits(model)``
 ``init_state(model, object_pose, delta, r_contacts, robot_radius, box_size)``
-                                                -> mjx.Data, robots touching the box
+                                                -> mjx.Data, robots touching the box (or prism)
                                                 (``initial_qpos`` + ``data_at``; ``place_robots``)
 ``step(model, data, speed, turn, n_substeps)``  -> (data, StepInfo); ``physics_step`` is one substep
 readouts: ``object_pose``, ``robot_poses``, ``robot_velocities``, ``contact_info``,
@@ -74,14 +75,17 @@ else:
 __all__ = [
     "CORNERS",
     "LAYOUT",
+    "PRISM_MESH",
     "SUPPORTS",
     "XML_PATH",
     "ContactInfo",
     "FloorSupport",
     "Layout",
     "MjxState",
+    "Prism",
     "StepInfo",
     "Support",
+    "add_prism",
     "box_tilt",
     "bumper_index",
     "contact_info",
@@ -100,6 +104,9 @@ __all__ = [
     "object_pose",
     "physics_step",
     "place_robots",
+    "prism",
+    "prism_faces",
+    "prism_grid",
     "put_model",
     "randomize",
     "robot_poses",
@@ -560,6 +567,8 @@ def init_state(model: mjx.Model, object_pose, delta, r_contacts, robot_radius=No
     its contact, as in ``ideal.robot_poses`` (off the normal by an angle e it
     differs from that by 2 bumper_radius sin(e / 2)).  The box sits at its
     rest penetration of the floor.  robot_radius / box_size None: the model's.
+    A prism (``load_model(polygon=...)``): each contact's face is the outline
+    edge it is on (``prism_faces``); box_size must be None (the mesh is fixed).
     Runs ``mjx.forward`` once.
     """
     return data_at(model, initial_qpos(model, object_pose, delta, r_contacts, robot_radius, box_size, gap))

@@ -10,6 +10,9 @@
   and bumper-box for each robot (sphere-box, one point contact).  The robots
   have no z joint, so they need no floor contact.
 
+  object.polygon: mjx_plant.add_prism makes box_geom a convex mesh of the prism
+  (same pairs: plane-mesh, up to 4 of its bottom vertices, and sphere-mesh).
+
   Floor friction: the floor-box pair is frictionless (condim 1): it carries the
   box's weight only.  mjx_plant.step applies the Coulomb floor friction itself,
   mu_f N_i at each of MJX's support points with MJX's normal forces N_i
