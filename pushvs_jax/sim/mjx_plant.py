@@ -742,7 +742,9 @@ class Support(NamedTuple):
           "distributed": at the centres of a grid x grid mesh of the box's bottom face, under a linear
           pressure with the corners' total load and centre of pressure (uniform for a box at rest on a
           level floor: the paper's and the limit surface's support).  MJX's 4 corner contacts still
-          carry the weight; only the friction is spread (docs/mjx_plant.md, "The support").
+          carry the weight; only the friction is spread (docs/mjx_plant.md, "The support").  On a prism:
+          MJX's plane-mesh contacts (up to 4 of its bottom vertices), or the grid's points inside its
+          outline (``prism_grid``).
     grid  points per side of the distributed mesh (>= 2; unused by "corners")
     """
 
@@ -769,7 +771,7 @@ def distributed_support(model: mjx.Model, data: mjx.Data, grid: int = DEFAULT_SU
     Loads: N / K (1 + alpha x_k + beta y_k), with N the total normal force of MJX's corner contacts
     and (alpha, beta) chosen so that the loads' centre of pressure is the corners' (x_k, y_k the
     points' body coordinates; K = grid^2); negative loads (a centre of pressure near an edge, as when
-    tipping) are cut to 0 and the rest rescaled to N.
+    tipping) are cut to 0 and the rest rescaled to N.  A prism: ``_prism_distributed_support``.
     """
     L = LAYOUT
     shape = prism(model)
