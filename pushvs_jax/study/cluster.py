@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import os
+import socket
 import time
 from collections.abc import Mapping
 from typing import NamedTuple
@@ -141,6 +142,8 @@ def start(spec: DistributedSpec, timeout_s: float = COORDINATOR_TIMEOUT_S, heart
     jax.config.update("jax_enable_recoverability", True)  # a dead process does not abort the others
     t0 = time.perf_counter()
     where = spec.coordinator or "the coordinator of the SLURM job"
+    if spec.coordinator is not None and spec.process_id != 0:
+        _wait_for_coordinator(spec, timeout_s)  # JAX aborts the process (no exception) when it cannot connect
     try:
         jax.distributed.initialize(
             spec.coordinator,
@@ -158,6 +161,25 @@ def start(spec: DistributedSpec, timeout_s: float = COORDINATOR_TIMEOUT_S, heart
             f"coordinator address (it is process 0's host), or raise --coordinator-timeout-s"
         ) from None
     return time.perf_counter() - t0
+
+
+def _wait_for_coordinator(spec: DistributedSpec, timeout_s: float) -> None:
+    """Return once the coordinator's port accepts a connection; ``CoordinatorUnavailable`` after ``timeout_s``."""
+    assert spec.coordinator is not None
+    host, _, port = spec.coordinator.rpartition(":")
+    end = time.monotonic() + timeout_s
+    while True:
+        try:
+            with socket.create_connection((host.strip("[]"), int(port)), timeout=min(5.0, timeout_s)):
+                return
+        except OSError as e:
+            if time.monotonic() > end:
+                raise CoordinatorUnavailable(
+                    f"process {spec.process_id} of {spec.num_processes}: the coordinator {spec.coordinator} did not "
+                    f"answer within {timeout_s:g} s ({e.strerror or e}); start process 0 there (it hosts the "
+                    "coordinator), check the address, or raise --coordinator-timeout-s"
+                ) from None
+            time.sleep(0.2)
 
 
 def _client():

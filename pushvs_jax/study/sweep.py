@@ -569,7 +569,9 @@ def _finish_group(group: Group, runner: _ChunkRunner, out: Path, log) -> None:
     if group.rank != 0:
         return
     missing = [k for k in range(runner.n_chunks) if not chunk_path(out / CHUNKS, k).exists()]
-    if lost:
+    if lost and not missing:
+        log(f"process(es) {', '.join(map(str, lost))} of {group.n} stopped early, after every chunk was written")
+    elif lost:
         raise ProcessesLost(
             f"process(es) {', '.join(map(str, lost))} of {group.n} stopped before finishing: {len(missing)} of "
             f"{runner.n_chunks} chunks are missing in {out}; run the same command again (any number of processes) "
