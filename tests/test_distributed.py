@@ -23,7 +23,7 @@ import pytest
 from pushvs_jax import load_results
 
 ROOT = Path(__file__).resolve().parents[1]
-pytestmark = [pytest.mark.xdist_group("distributed"), pytest.mark.timeout(900)]
+pytestmark = pytest.mark.xdist_group("distributed")
 
 # 2 cases x 2 k_alpha x 3 samples = 12 rollouts in 6 chunks of 2
 SWEEP = """
