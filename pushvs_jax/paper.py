@@ -126,6 +126,10 @@ FEATURE_COUNT = 8  # features of object.features = "texture": the 4 top-face cor
 # [control]: the endgame (control.endgame)
 ENDGAME = "paper"  # "paper" | "hold_bearing"
 ENDGAME_RHO = 0.1  # units of L: "hold_bearing" holds the target's bearing below this rho_bar
+# [control]: the choice of the pushing points (control.pushing_points; control.selection)
+PUSHING_POINTS = "offset"  # "offset" (robots.offset_fraction after (22)) | "margin" (with the direction, by a margin)
+MIN_OFFSET = 0.2  # units of L: "margin": the least lateral offset (two robots of 0.15 m radius side by side on 0.8 m^2)
+MIN_MARGIN = 0.2  # "margin": the margin a pair needs before V (22) ranks it
 
 # [[cases]]: start poses (x m, y m, theta deg), each pushed to (0, 0, 0)
 CASES = (("case0", (4.0, -6.0, -50.0)), ("case1", (2.0, -11.0, 0.0)), ("case2", (-3.0, -8.0, 40.0)))

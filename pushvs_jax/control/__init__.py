@@ -15,12 +15,14 @@ from .conditions import lyapunov_paper as lyapunov_paper
 from .conditions import lyapunov_paper_rate as lyapunov_paper_rate
 from .conditions import lyapunov_rate as lyapunov_rate
 from .conditions import plant_scales as plant_scales
+from .contacts import OffsetCandidates as OffsetCandidates
 from .contacts import PushingPoints as PushingPoints
 from .contacts import box_direction_intervals as box_direction_intervals
 from .contacts import box_polygon as box_polygon
 from .contacts import cone_margin as cone_margin
 from .contacts import edge_normals as edge_normals
 from .contacts import face_direction_intervals as face_direction_intervals
+from .contacts import offset_candidates as offset_candidates
 from .contacts import pushing_points as pushing_points
 from .contacts import rear_contact as rear_contact
 from .contacts import regular_polygon as regular_polygon
@@ -44,6 +46,10 @@ from .law import reference_point_state as reference_point_state
 from .law import robot_speeds as robot_speeds
 from .law import robot_turn_rates as robot_turn_rates
 from .law import update_pivot_estimate as update_pivot_estimate
+from .selection import PairMargins as PairMargins
+from .selection import PushingChoice as PushingChoice
+from .selection import choose_pushing as choose_pushing
+from .selection import pair_margins as pair_margins
 
 __all__ = [
     "ANALYTIC_MODELS",
@@ -52,6 +58,9 @@ __all__ = [
     "ConditionMargins",
     "DirectionChoice",
     "Gains",
+    "OffsetCandidates",
+    "PairMargins",
+    "PushingChoice",
     "PushingPoints",
     "angular_speed_margin",
     "angular_speed_margin_bar",
@@ -59,6 +68,7 @@ __all__ = [
     "box_polygon",
     "choose_direction",
     "choose_face_direction",
+    "choose_pushing",
     "closed_loop",
     "condition_margins",
     "cone_margin",
@@ -79,6 +89,8 @@ __all__ = [
     "lyapunov_rate",
     "lyapunov_value",
     "object_command",
+    "offset_candidates",
+    "pair_margins",
     "pivot_estimate",
     "plant_scales",
     "pushing_point_velocities",

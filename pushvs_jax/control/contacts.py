@@ -58,12 +58,14 @@ from .._checks import concrete, scalar
 from ..geometry import box_corners, motion_frame, wrap
 
 __all__ = [
+    "OffsetCandidates",
     "PushingPoints",
     "box_direction_intervals",
     "box_polygon",
     "cone_margin",
     "edge_normals",
     "face_direction_intervals",
+    "offset_candidates",
     "pushing_points",
     "rear_contact",
     "regular_polygon",
@@ -249,6 +251,51 @@ def _candidates(polygon, delta, mu_c, w, width_fraction, vertex_clearance, n_can
         "d": d,
         "e": e,
     }
+
+
+class OffsetCandidates(NamedTuple):
+    """Every candidate offset of :func:`offset_candidates` at one direction (K = 1 + n_candidates rows).
+
+    ws            (K,)       the offsets: the desired one first, then the grid
+    points        (K, 2, 2)  contact points (left, right), body frame
+    normals       (K, 2, 2)  their inward unit normals, body frame
+    edges         (K, 2)     the edges they are on
+    cone_margins  (K, 2)     d·(−n) − cos(atan μ_c) per contact
+    clear         (K,)       both contacts keep the vertex clearance and 0 < w < W
+    W             ()         the lateral half-width available on both sides
+    e, d          (2,)       the motion frame's axes in the body frame
+    """
+
+    ws: jax.Array
+    points: jax.Array
+    normals: jax.Array
+    edges: jax.Array
+    cone_margins: jax.Array
+    clear: jax.Array
+    W: jax.Array
+    e: jax.Array
+    d: jax.Array
+
+
+def offset_candidates(
+    polygon, delta, mu_c, w=None, width_fraction=0.5, vertex_clearance=0.02, n_candidates: int = 33
+) -> OffsetCandidates:
+    """The candidate offsets that :func:`pushing_points` chooses among, with their contacts and cone margins.
+
+    For a selection rule of its own (``control.selection``); the arguments are ``pushing_points``'.
+    """
+    C = _candidates(polygon, delta, mu_c, w, width_fraction, vertex_clearance, n_candidates)
+    return OffsetCandidates(
+        ws=C["ws"],
+        points=C["pts"],
+        normals=C["nrm"],
+        edges=C["idx"],
+        cone_margins=C["mar"],
+        clear=C["clear"],
+        W=C["W"],
+        e=C["e"],
+        d=C["d"],
+    )
 
 
 def pushing_points(

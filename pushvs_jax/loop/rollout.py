@@ -28,6 +28,7 @@ from ..control import (
     angular_speed_margin,
     choose_direction,
     choose_face_direction,
+    choose_pushing,
     cone_margin,
     contact_keeping_speeds,
     limit_curvature,
@@ -86,6 +87,7 @@ from .settings import (
     FeedforwardRate,
     FrameRecord,
     LoopSettings,
+    PushingRule,
     ReferencePoint,
     RolloutOutput,
     RolloutParams,
@@ -113,6 +115,15 @@ def calibration_poses(n, dtype):
     return jnp.stack([CALIB_RADIUS * jnp.cos(ang), CALIB_RADIUS * jnp.sin(ang), th], axis=1)
 
 
+class Choice(NamedTuple):
+    """The motion direction and, under ``pushing_points = "margin"``, the contacts' offset chosen with it."""
+
+    delta: jax.Array
+    feasible: jax.Array
+    w: jax.Array | None  # the lateral offset on the controller's polygon (units of L); None: offset_fraction
+    fraction: jax.Array | None  # w over the half-width available at delta: what the true object gets
+
+
 class ControllerModel(NamedTuple):
     """What the controller knows after the first image (image quantities only; units of L)."""
 
@@ -120,6 +131,7 @@ class ControllerModel(NamedTuple):
     nrm: Normaliser  # the image normalisation, fixed by the target image
     tq: jax.Array  # (N, 2) the target image, normalised
     delta: jax.Array  # the motion direction chosen by (22) (rad)
+    choice: Choice  # the direction choice (under pushing_points = "margin", with the offset chosen with it)
     feasible: jax.Array  # a direction and pushing points exist (in the image and on the true object)
     pp: PushingPoints  # the pushing points on the controller's polygon
     n: jax.Array  # (2, 2) the contacts' inward normals in the motion frame (x right of d, y along d)
@@ -233,11 +245,13 @@ def calibrate(see: Eye, tq, nrm, key, settings: LoopSettings, dtype) -> Rectifie
     return jax.tree.map(lambda a, b: jnp.where(ok_c, a, b), rect_c, rect)
 
 
-def _choose(p: RolloutParams, s0: ImageState, poly_bar, settings: LoopSettings, dtype):
+def _choose(p: RolloutParams, s0: ImageState, poly_bar, settings: LoopSettings, dtype) -> Choice:
     """Eq. (22) under the friction cones (kept a safety angle inside: the polygon is an estimate)."""
     # A cone narrower than the safety angle admits no direction at all.
     half_angle = jnp.arctan(p.mu_c) - jnp.deg2rad(settings.cone_safety_deg)
     mu_safe = jnp.tan(jnp.maximum(half_angle, 0.0))
+    if settings.pushing_points == PushingRule.MARGIN:
+        return _choose_margin(p, s0, poly_bar, settings, dtype, mu_safe, half_angle > 0)
     constraints = (
         ((lambda d: jnp.where(half_angle > 0, cone_margin(poly_bar, d, mu_safe, width_fraction=settings.offset_fraction), -1.0)),)
         if settings.friction_cones
@@ -247,12 +261,49 @@ def _choose(p: RolloutParams, s0: ImageState, poly_bar, settings: LoopSettings, 
         choice = choose_face_direction(
             p.gains, s0.rho_bar, s0.alpha_bar, s0.phi_bar, poly_bar, constraints, settings.max_curvature
         )
-        return choice.delta, choice.feasible
+        return Choice(choice.delta, choice.feasible, None, None)
     if settings.choose_direction:
         choice = choose_direction(p.gains, s0.rho_bar, s0.alpha_bar, s0.phi_bar, constraints)
-        return choice.delta, choice.feasible
+        return Choice(choice.delta, choice.feasible, None, None)
     delta = jnp.zeros((), dtype)
-    return delta, (jnp.min(jnp.stack([c(delta) for c in constraints])) >= 0 if constraints else jnp.array(True))
+    return Choice(delta, jnp.min(jnp.stack([c(delta) for c in constraints])) >= 0 if constraints else jnp.array(True), None, None)
+
+
+def _choose_margin(p: RolloutParams, s0: ImageState, poly_bar, settings: LoopSettings, dtype, mu_safe, cone_ok) -> Choice:
+    """``pushing_points = "margin"``: the direction and the offset together (``control.choose_pushing``)."""
+    choice = choose_pushing(
+        p.gains,
+        s0.rho_bar,
+        s0.alpha_bar,
+        s0.phi_bar,
+        poly_bar,
+        mu_safe,
+        directions=None if settings.choose_direction else jnp.zeros((1,), dtype),
+        cones=settings.friction_cones,
+        min_offset=settings.min_offset,
+        min_margin=settings.min_margin,
+    )
+    feasible = choice.feasible & cone_ok if settings.friction_cones else choice.feasible
+    return Choice(choice.delta, feasible, choice.w, choice.width_fraction)
+
+
+def place_contacts(p: RolloutParams, poly_bar, choice: Choice, settings: LoopSettings, dtype):
+    """The pushing points on the controller's polygon and, at the same offset fraction, on the true object.
+
+    Returns:
+      (PushingPoints on poly_bar, PushingPoints on the true polygon, the true polygon, the true direction).
+    """
+    if choice.w is None:
+        pp_bar = pushing_points(poly_bar, choice.delta, p.mu_c, width_fraction=settings.offset_fraction)
+        fraction: float | jax.Array | None = settings.offset_fraction
+    else:  # "margin": the offset the selection scored (a candidate it checked, so pushing_points keeps it)
+        pp_bar = pushing_points(poly_bar, choice.delta, p.mu_c, w=choice.w)
+        fraction = choice.fraction
+    # The simulator puts the robots on the true object's boundary at the same pushing points.
+    poly_true = jnp.asarray(settings.polygon, dtype) if settings.polygon else box_features(p.box, "corners")
+    delta_body = true_delta(choice.delta, settings)
+    pp_true = pushing_points(poly_true, delta_body, p.mu_c, width_fraction=fraction)
+    return pp_bar, pp_true, poly_true, delta_body
 
 
 def initial_view(p: RolloutParams, settings: LoopSettings, see: Eye, keys, dtype):
@@ -288,12 +339,9 @@ def initial_view(p: RolloutParams, settings: LoopSettings, see: Eye, keys, dtype
     poly_bar = target_polygon(outline_of(tq, settings), out0.rectifier.T)  # the controller's model of the object (units of L)
     if settings.feature_kind == FeatureKind.CORNERS_MIDPOINTS:
         poly_bar = poly_bar[0::2]
-    delta, dir_ok = _choose(p, s0, poly_bar, settings, dtype)
-    pp_bar = pushing_points(poly_bar, delta, p.mu_c, width_fraction=settings.offset_fraction)
-    # The simulator puts the robots on the true object's boundary at the same pushing points.
-    poly_true = jnp.asarray(settings.polygon, dtype) if settings.polygon else box_features(p.box, "corners")
-    delta_body = true_delta(delta, settings)
-    pp_true = pushing_points(poly_true, delta_body, p.mu_c, width_fraction=settings.offset_fraction)
+    choice = _choose(p, s0, poly_bar, settings, dtype)
+    delta, dir_ok = choice.delta, choice.feasible
+    pp_bar, pp_true, poly_true, delta_body = place_contacts(p, poly_bar, choice, settings, dtype)
     # The law's reference point on the object, P = G + r_cy d (motion frame, units of L): 0 is G.
     r_cy = jnp.mean(pp_bar.r[:, 1]) if settings.reference_point != ReferencePoint.CENTROID else jnp.zeros((), dtype)
     # "estimated": least-squares sums (sum u dphi, sum dphi^2) of the object's sideways motion u against its turn,
@@ -317,6 +365,7 @@ def initial_view(p: RolloutParams, settings: LoopSettings, see: Eye, keys, dtype
         nrm=nrm,
         tq=tq,
         delta=delta,
+        choice=choice,
         feasible=dir_ok & pp_bar.feasible & pp_true.feasible,
         pp=pp_bar,
         n=jnp.stack([pp_bar.normals @ e_hat, pp_bar.normals @ d_hat], axis=1),

@@ -39,6 +39,14 @@ class DirectionSet(enum.StrEnum):
     FACE_NORMALS = "face_normals"
 
 
+class PushingRule(enum.StrEnum):
+    """How the pushing points are chosen: at a fixed fraction of the half-width after (22) ("offset", the paper's
+    setup), or together with the direction by a margin ("margin", ``control.selection``)."""
+
+    OFFSET = "offset"
+    MARGIN = "margin"
+
+
 class FeedforwardRate(enum.StrEnum):
     """The omega fed forward into (28): the law's (18), or the object's measured turn over the last frame."""
 
@@ -134,6 +142,7 @@ _ENUM_FIELDS = {
     "vision_filter": VisionFilter,
     "homography": HomographyMethod,
     "endgame_law": Endgame,
+    "pushing_points": PushingRule,
 }
 
 
@@ -209,6 +218,9 @@ class LoopSettings:
     still_frames: int = paper.STILL_FRAMES  # frames averaged for each image of the scene at rest (target, calibration, first)
     endgame_law: Endgame = Endgame.PAPER  # paper.ENDGAME
     endgame_rho: float = paper.ENDGAME_RHO  # units of L: "hold_bearing" below this rho_bar
+    pushing_points: PushingRule = PushingRule.OFFSET  # paper.PUSHING_POINTS
+    min_offset: float = paper.MIN_OFFSET  # units of L: "margin": the least lateral offset of the two contacts
+    min_margin: float = paper.MIN_MARGIN  # "margin": the margin a pair needs before (22)'s V ranks it
 
     @property
     def n_vertices(self) -> int:
@@ -294,6 +306,15 @@ class LoopSettings:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
         if not 0 <= self.cone_safety_deg < 90:
             raise ValueError(f"cone_safety_deg must be in [0, 90), got {self.cone_safety_deg!r}")
+        if not (math.isfinite(self.min_offset) and self.min_offset >= 0):
+            raise ValueError(f"min_offset must be a finite number >= 0, got {self.min_offset!r}")
+        if not 0 <= self.min_margin < 1:
+            raise ValueError(f"min_margin must be in [0, 1), got {self.min_margin!r}")
+        if self.pushing_points == PushingRule.MARGIN and self.direction_set == DirectionSet.FACE_NORMALS:
+            raise ValueError(
+                'pushing_points = "margin" chooses the direction itself over any direction; it cannot be combined '
+                'with direction_set = "face_normals"'
+            )
         if not (math.isfinite(self.pivot_prior) and self.pivot_prior >= 0):
             raise ValueError(f"pivot_prior must be a finite number >= 0, got {self.pivot_prior!r}")
 

@@ -22,7 +22,7 @@ import numpy as np
 
 from ..control import Gains
 from ..geometry import centred_polygon
-from ..loop import Endgame, HomographyMethod, LoopSettings, RolloutParams, VisionFilter
+from ..loop import Endgame, HomographyMethod, LoopSettings, PushingRule, RolloutParams, VisionFilter
 from ..sim.camera import Camera, look_at
 from ..vision import RectifierMode
 from .config.axes import check_drawn
@@ -141,6 +141,9 @@ def settings_from_config(cfg: Config, record: bool = True) -> LoopSettings:
         still_frames=cfg.vision.still_frames,
         endgame_law=Endgame(cfg.control.endgame),
         endgame_rho=cfg.control.endgame_rho,
+        pushing_points=PushingRule(cfg.control.pushing_points),
+        min_offset=cfg.control.min_offset,
+        min_margin=cfg.control.min_margin,
     )
 
 

@@ -443,6 +443,24 @@ class ControlConfig:
         '"hold_bearing": below this rho_bar (units of the object size L; with vision.filter, also below 3 standard deviations of the filtered position)',
         late=True,
     )
+    pushing_points: Literal["offset", "margin"] = _f(
+        P.PUSHING_POINTS,
+        "",
+        'how the pushing points are chosen: "offset" = (22) chooses the direction, then the contacts sit at robots.offset_fraction of the available half-width (the paper\'s setup); "margin" = the direction, the face and both contacts together, per rollout from the first image, by the friction cones, the turning rate (23) and the face room the start\'s turn needs, then (22)\'s V (control.selection; docs/shapes.md); not with direction_set = "face_normals"',
+        late=True,
+    )
+    min_offset: NonNeg = _f(
+        P.MIN_OFFSET,
+        "L",
+        '"margin": the least lateral offset of each contact from the line through G along d (units of the object size L): two robots of finite width side by side',
+        late=True,
+    )
+    min_margin: Annotated[float, BeforeValidator(_number), Field(ge=0, lt=1)] = _f(
+        P.MIN_MARGIN,
+        "",
+        '"margin": the margin (the least of the cone, turning-rate and face-room fractions) a pair needs before V of (22) ranks it, in [0, 1)',
+        late=True,
+    )
     ideal_pivot: IdealPivot = _f(
         IdealPivot(P.IDEAL_PIVOT),
         "",
@@ -453,6 +471,12 @@ class ControlConfig:
     def _k_range(self) -> ControlConfig:
         if self.k_min > self.k_max:
             raise Invalid(f"must be <= control.k_max ({g(self.k_max)}), got {g(self.k_min)}", "k_min", ("k_max",))
+        if self.pushing_points == "margin" and self.direction_set == "face_normals":
+            raise Invalid(
+                '"margin" chooses the direction itself over any direction; it cannot be combined with control.direction_set = "face_normals"',
+                "pushing_points",
+                ("direction_set",),
+            )
         return self
 
 
