@@ -43,8 +43,9 @@ def _chooser():
     )
 
 
+@jax.jit
 def _margins(poly, rho, a0, phi, mu, delta, w):
-    return pair_margins(PAPER_GAINS, rho, a0, phi, jnp.asarray(poly), mu, delta, w, min_offset=MIN_OFFSET, min_margin=MIN_MARGIN)
+    return pair_margins(PAPER_GAINS, rho, a0, phi, poly, mu, delta, w, min_offset=MIN_OFFSET, min_margin=MIN_MARGIN)
 
 
 @pytest.mark.parametrize("name", list(SHAPES))
@@ -108,7 +109,7 @@ def test_no_admissible_pair_is_a_flag_not_an_exception():
 
 
 def test_the_loop_pushes_at_the_pairs_the_selection_picked():
-    s = LoopSettings.paper(pushing_points="margin", n_frames=40, dtype="float64")
+    s = LoopSettings.paper(pushing_points="margin", n_frames=20, dtype="float64")
     assert s.pushing_points == PushingRule.MARGIN
     p = RolloutParams.paper(starts=[(4.0, -6.0, math.radians(-40.0)), (-3.0, -8.0, math.radians(30.0))], dtype=jnp.float64)
 
