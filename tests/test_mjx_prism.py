@@ -164,3 +164,13 @@ def test_a_push_moves_the_prism_along_the_push_direction(triangle):
     cop = lambda s: np.asarray(s.normal_force) @ np.asarray(s.pos[:, :2]) / float(np.sum(s.normal_force))
     np.testing.assert_allclose(cop(sup), cop(corners), atol=1e-4)
     assert len(sup.pos) == len(P.prism_grid(P.prism(model), 8)) > 20
+
+
+def test_one_model_object_per_scene_however_it_is_asked_for():
+    """The box's model is one object whether asked for with no argument (as a test that sets the solver's options
+    does) or with the box's settings (as the loop does): two cache entries made those options miss the loop."""
+    box = settings_from_config(loads_config('[run]\nbackend = "mjx"\n'), record=False)
+    assert A.base_mj_model() is A.base_mj_model(box.polygon, box.polygon_height)
+    pentagon = ((0.5, 0.0), (0.15, 0.48), (-0.4, 0.3), (-0.4, -0.3), (0.15, -0.48))
+    assert A.base_mj_model(pentagon, 0.5) is A.base_mj_model(tuple(map(list, pentagon)), 0.5)  # type: ignore[arg-type]
+    assert A.base_mj_model(pentagon, 0.5) is not A.base_mj_model()

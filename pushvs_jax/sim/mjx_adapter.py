@@ -52,15 +52,28 @@ QUASI_STATIC_SPEED = paper.MJX_SPEED_CAP  # m/s: the default of LoopSettings.mjx
 MAX_ACCEL = 0.5  # m/s^2: the robots ramp their speed (quasi-static pushing, no impacts)
 
 
-@functools.cache
 def base_mj_model(polygon: tuple[tuple[float, float], ...] = (), height: float = 0.0) -> mujoco.MjModel:
     """The host-side MjModel (numpy); converted to an MJX model inside each trace.
 
     polygon: () the XML's box; else the prism of that top face (body frame about G) and ``height`` (m): the box
     geom becomes a convex mesh (``mjx_plant.add_prism``).
+
+    One object per scene, however it is asked for: the box's model is the same object whether called with no
+    argument or with the box's settings (``()``, ``0.0``), so a change made to it (a test's solver options, say)
+    reaches every rollout that uses it.
     """
     if not polygon:
-        return M.load_model()
+        return _box_model()
+    return _prism_model(tuple((float(x), float(y)) for x, y in polygon), float(height))
+
+
+@functools.cache
+def _box_model() -> mujoco.MjModel:
+    return M.load_model()
+
+
+@functools.cache
+def _prism_model(polygon: tuple[tuple[float, float], ...], height: float) -> mujoco.MjModel:
     return M.load_model(polygon=polygon, box_size=(0.0, 0.0, height))
 
 
