@@ -23,6 +23,7 @@ import numpy as np
 from ..control import Gains
 from ..geometry import centred_polygon
 from ..loop import Endgame, HomographyMethod, LoopSettings, PushingRule, RolloutParams, VisionFilter
+from ..runtime import on_host
 from ..sim.camera import Camera, look_at
 from ..vision import RectifierMode
 from .config.axes import check_drawn
@@ -191,7 +192,17 @@ def _dtype(cfg: Config) -> Any:
 
 
 def params_from_config(cfg: Config) -> RolloutParams:
-    """RolloutParams for every case, stacked along axis 0; one noise key per case from run.seed."""
+    """RolloutParams for every case, stacked along axis 0; one noise key per case from run.seed.
+
+    Built on the host's CPU device (a few dozen eager operations, each of which would be a kernel compile on a
+    GPU, at every run: compiles that short are not kept by the compile cache), then put on the default device.
+    """
+    with on_host():
+        p = _params_on_host(cfg)
+    return jax.device_put(p)
+
+
+def _params_on_host(cfg: Config) -> RolloutParams:
     dtype = _dtype(cfg)
     n = len(cfg.cases)
 

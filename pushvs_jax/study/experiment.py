@@ -26,6 +26,7 @@ from ..control import condition_margins, pushing_points
 from ..failures import FAILURE_NAMES, OUTCOME_NAMES, PHASE_NAMES, code_names
 from ..geometry import box_corners, centred_polygon, polygon_area_centroid
 from ..loop import batched_rollout
+from ..runtime import on_host
 from ..sim.plant import get_plant
 from ..vision import VisionStatus
 from .build import camera_from_config, gains_from_config, params_from_config, settings_from_config
@@ -92,9 +93,10 @@ def gain_margins(cfg: Config) -> dict:
     the largest start distance is not the binding one, the smallest is.
     """
     g = gains_from_config(cfg, dtype=None)
-    L, r_bar = condition_scales(cfg)
     rho0 = min(math.hypot(c.start[0], c.start[1]) for c in cfg.cases)
-    m = condition_margins(g, cfg.control.k_min, cfg.control.k_max, rho0 / L, r_bar, cfg.control.eps_alpha, plant="contacts")
+    with on_host():  # the pushing points' and the margins' few eager operations: on a GPU each a kernel compile
+        L, r_bar = condition_scales(cfg)
+        m = condition_margins(g, cfg.control.k_min, cfg.control.k_max, rho0 / L, r_bar, cfg.control.eps_alpha, plant="contacts")
     out: dict[str, Any] = {name: float(val) for name, val in zip(m._fields, m, strict=True)}
     out["_inputs"] = {
         "k_min": cfg.control.k_min,
