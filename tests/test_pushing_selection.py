@@ -100,6 +100,15 @@ def test_the_margin_rule_finds_a_pair_where_the_offset_rule_slides_off_its_face(
     assert float(c.value) >= float(d.value)  # it pays with a larger V (22)
 
 
+def test_an_admissible_pair_with_a_negative_margin_is_feasible():
+    """Tier 1 (admissible, margin below min_margin) is feasible however negative its margin: a 120 deg turn that
+    every contact's face is too short for.  The tier was once read back from the packed score, which took a
+    margin below -0.5 for tier 0 and so flagged such a start NO_FEASIBLE_PUSHING_POINTS."""
+    c = _chooser()(jnp.asarray(SHAPES["box"]), 3.0, 0.0, math.radians(120.0), 0.6)
+    assert float(c.margin) < -0.5
+    assert bool(c.feasible) and int(c.tier) == 1
+
+
 def test_no_admissible_pair_is_a_flag_not_an_exception():
     # A triangle under a very narrow cone: only its three face normals are pushable, and none passes (21).
     poly = jnp.asarray(SHAPES["triangle"])

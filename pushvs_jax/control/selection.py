@@ -71,7 +71,8 @@ class PairMargins(NamedTuple):
     room: jax.Array  # (K, 2) the face room left after the net turn
     margin: jax.Array  # (K,) the min of the above (cones only with ``cones``)
     admissible: jax.Array  # (K,) rule 1
-    score: jax.Array  # (K,) 10 · tier + the margin (tier 2: admissible, margin >= min_margin; 1: admissible; 0: not)
+    tier: jax.Array  # (K,) int32: 2 admissible with margin >= min_margin, 1 admissible, 0 not
+    score: jax.Array  # (K,) 10 · tier + the margin clipped to [-4, 1] (so the tiers never overlap)
     value: jax.Array  # () V (31) at this direction
 
 
@@ -163,7 +164,7 @@ def pair_margins(
     tier = jnp.where(admissible, jnp.where(margin >= min_margin, 2, 1), 0)
     score = 10.0 * tier + jnp.clip(jnp.where(admissible, margin, infeasible_by), -4.0, 1.0)
     value = lyapunov_value(gains.k_rho, gains.k_phi, rho_bar, alpha, phi_bar)
-    return PairMargins(C.ws, C.W, cone, rate, room, margin, admissible, score, value)
+    return PairMargins(C.ws, C.W, cone, rate, room, margin, admissible, tier.astype(jnp.int32), score, value)
 
 
 def choose_pushing(
@@ -217,11 +218,10 @@ def choose_pushing(
     def best(delta):
         m = at(delta)
         j = jnp.argmax(m.score)
-        return m.score[j], m.value
+        return m.score[j], m.tier[j], m.value
 
     # Blocks of 16 directions, as choose_direction: the candidates' work per direction is ~10^3 values.
-    score, value = jax.lax.map(best, directions, batch_size=16)
-    tier = jnp.floor(score / 10.0 + 0.05)
+    score, tier, value = jax.lax.map(best, directions, batch_size=16)
     top = jnp.max(tier)
     k = jnp.where(top == 2, jnp.argmin(jnp.where(tier == 2, value, jnp.inf)), jnp.argmax(score))
     delta = directions[k]
