@@ -26,6 +26,7 @@ from .study.sensitivity import run_sensitivity
 from .study.sweep import STALL_FACTOR, STALL_MIN_S, RunDirConflict, RunDirError, load_study, run_study
 from .tools.bench import format_table, run_bench
 from .tools.profiling import format_profile, profile
+from .xla_flags import apply_cpu_compile_flags
 
 # Imported only by the commands that use them: the figures (matplotlib: 0.3 s of start-up) and the demo
 # (it builds arrays at import, which starts JAX's backend, a GPU's included).
@@ -513,6 +514,7 @@ def main(argv=None) -> int:
     """The ``pushvs`` command.  The command runs in a worker thread while this one waits: a Ctrl-C is seen at
     once, even during a compile; the process then ends after the file being written (a second Ctrl-C: at once)
     without the interpreter's teardown, which can crash while XLA still runs the abandoned call."""
+    apply_cpu_compile_flags()  # before any computation starts JAX's CPU backend (pushvs_jax.xla_flags)
     args = build_parser().parse_args(argv)
     configure_logging(logging.DEBUG if args.verbose else logging.WARNING if args.quiet else logging.INFO)
     if args.command in DEFAULT_OUT and args.out is None:

@@ -13,6 +13,12 @@ os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
 # tests neither write the user's cache nor depend on what an earlier run left there.
 os.environ["PUSHVS_COMPILE_CACHE"] = "off"
 
+# XLA:CPU's older fusion emitters: a third less compile, the same run time (pushvs_jax/xla_flags.py); the
+# commands the tests start apply them too, in pushvs_jax.cli.main.
+from pushvs_jax.xla_flags import apply_cpu_compile_flags  # noqa: E402
+
+apply_cpu_compile_flags()
+
 import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
