@@ -136,5 +136,28 @@ def test_the_loop_pushes_at_the_pairs_the_selection_picked():
     assert np.all(np.asarray(pp_true.feasible))
     assert np.all(np.isfinite(np.asarray(summary.final_pos_err)))
     assert np.all(np.asarray(summary.failure) != 2)  # not NO_FEASIBLE_PUSHING_POINTS
-    with pytest.raises(ValueError, match="face_normals"):
-        LoopSettings.paper(pushing_points="margin", direction_set="face_normals")
+
+
+def test_with_face_normals_the_margin_rule_pushes_along_one_of_them():
+    """direction_set = "face_normals" (the sticking law's): the margin rule scores the face normals of the
+    controller's polygon only, so both contacts it picks are on the pushed face, whose inward normal is the
+    motion direction d = (-sin delta, cos delta)."""
+    s = LoopSettings.paper(pushing_points="margin", direction_set="face_normals", n_frames=2, dtype="float64")
+    p = RolloutParams.paper(starts=[(4.0, -6.0, math.radians(-40.0)), (-3.0, -8.0, math.radians(30.0))], dtype=jnp.float64)
+
+    def one(q):
+        see = make_eye(q, s)
+        k_target, k_calib, k_run = jax.random.split(q.key, 3)
+        k0, _ = jax.random.split(k_run)
+        model, _, _ = initial_view(q, s, see, (k_target, k_calib, k0), jnp.float64)
+        return model.choice, model.pp
+
+    choice, pp_bar = jax.jit(jax.vmap(one))(p)
+    delta = np.asarray(choice.delta)
+    d = np.stack([-np.sin(delta), np.cos(delta)], axis=-1)  # (B, 2)
+    cos = np.einsum("bkj,bj->bk", np.asarray(pp_bar.normals), d)
+    np.testing.assert_allclose(cos, 1.0, atol=1e-9)
+    assert np.all(np.asarray(pp_bar.edges)[:, 0] == np.asarray(pp_bar.edges)[:, 1])
+    assert np.all(np.asarray(choice.feasible)) and np.all(np.asarray(pp_bar.feasible))
+    np.testing.assert_array_equal(np.asarray(pp_bar.w), np.asarray(choice.w))
+    assert np.all(np.asarray(choice.w) >= s.min_offset)

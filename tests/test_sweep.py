@@ -146,6 +146,8 @@ def test_sharded_on_4_cpu_devices_matches_one_device(tmp_path):
     script = textwrap.dedent(f"""
         import os
         os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=4"
+        from pushvs_jax.xla_flags import apply_cpu_compile_flags
+        apply_cpu_compile_flags()  # the code generation of this process (conftest): only the sharding differs
         import jax
         jax.config.update("jax_enable_x64", True)
         assert len(jax.devices()) == 4, jax.devices()

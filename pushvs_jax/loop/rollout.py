@@ -31,6 +31,7 @@ from ..control import (
     choose_pushing,
     cone_margin,
     contact_keeping_speeds,
+    face_normal_directions,
     limit_curvature,
     object_command,
     pivot_estimate,
@@ -278,13 +279,22 @@ def _choose_margin(p: RolloutParams, s0: ImageState, poly_bar, settings: LoopSet
         s0.phi_bar,
         poly_bar,
         mu_safe,
-        directions=None if settings.choose_direction else jnp.zeros((1,), dtype),
+        directions=_margin_directions(poly_bar, settings, dtype),
         cones=settings.friction_cones,
         min_offset=settings.min_offset,
         min_margin=settings.min_margin,
     )
     feasible = choice.feasible & cone_ok if settings.friction_cones else choice.feasible
     return Choice(choice.delta, feasible, choice.w, choice.width_fraction)
+
+
+def _margin_directions(poly_bar, settings: LoopSettings, dtype):
+    """The directions the margin rule scores: the 0.25 deg grid (None), the face normals, or delta = 0 alone."""
+    if not settings.choose_direction:
+        return jnp.zeros((1,), dtype)
+    if settings.direction_set == DirectionSet.FACE_NORMALS:
+        return face_normal_directions(poly_bar)
+    return None
 
 
 def place_contacts(p: RolloutParams, poly_bar, choice: Choice, settings: LoopSettings, dtype):

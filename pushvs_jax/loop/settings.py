@@ -310,11 +310,6 @@ class LoopSettings:
             raise ValueError(f"min_offset must be a finite number >= 0, got {self.min_offset!r}")
         if not 0 <= self.min_margin < 1:
             raise ValueError(f"min_margin must be in [0, 1), got {self.min_margin!r}")
-        if self.pushing_points == PushingRule.MARGIN and self.direction_set == DirectionSet.FACE_NORMALS:
-            raise ValueError(
-                'pushing_points = "margin" chooses the direction itself over any direction; it cannot be combined '
-                'with direction_set = "face_normals"'
-            )
         if not (math.isfinite(self.pivot_prior) and self.pivot_prior >= 0):
             raise ValueError(f"pivot_prior must be a finite number >= 0, got {self.pivot_prior!r}")
 

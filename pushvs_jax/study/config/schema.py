@@ -446,7 +446,7 @@ class ControlConfig:
     pushing_points: Literal["offset", "margin"] = _f(
         P.PUSHING_POINTS,
         "",
-        'how the pushing points are chosen: "offset" = (22) chooses the direction, then the contacts sit at robots.offset_fraction of the available half-width (the paper\'s setup); "margin" = the direction, the face and both contacts together, per rollout from the first image, by the friction cones, the turning rate (23) and the face room the start\'s turn needs, then (22)\'s V (control.selection; docs/shapes.md); not with direction_set = "face_normals"',
+        'how the pushing points are chosen: "offset" = (22) chooses the direction, then the contacts sit at robots.offset_fraction of the available half-width (the paper\'s setup); "margin" = the direction, the face and both contacts together, per rollout from the first image, by the friction cones, the turning rate (23) and the face room the start\'s turn needs, then (22)\'s V (control.selection; docs/shapes.md); with direction_set = "face_normals" over the face normals only (max_curvature is then not applied: the turning-rate margin stands for it)',
         late=True,
     )
     min_offset: NonNeg = _f(
@@ -471,12 +471,6 @@ class ControlConfig:
     def _k_range(self) -> ControlConfig:
         if self.k_min > self.k_max:
             raise Invalid(f"must be <= control.k_max ({g(self.k_max)}), got {g(self.k_min)}", "k_min", ("k_max",))
-        if self.pushing_points == "margin" and self.direction_set == "face_normals":
-            raise Invalid(
-                '"margin" chooses the direction itself over any direction; it cannot be combined with control.direction_set = "face_normals"',
-                "pushing_points",
-                ("direction_set",),
-            )
         return self
 
 

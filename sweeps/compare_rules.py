@@ -1,0 +1,100 @@
+"""The two pushing-point rules side by side, per shape, from a run of sweeps/shapes_margin*.toml.
+
+    python sweeps/compare_rules.py out/sweeps/shapes_margin_full            # the ideal plant's run
+    python sweeps/compare_rules.py out/sweeps/shapes_margin_mjx_full        # the MJX plant's run
+
+For each shape (variants named SHAPE_offset and SHAPE_margin, on the same start poses) prints one Markdown row
+per rule: the converged share with one binomial standard error, the share per start heading, the failures by
+code, the starts that converge under this rule only (the discordant pairs) and a two-sided exact sign test on
+them.  A shape whose pair of variants is not both complete is named and skipped.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from collections import Counter
+from pathlib import Path
+
+import numpy as np
+from pushvs_jax import load_results
+from pushvs_jax.failures import FAILURE_NAMES
+
+RULES = ("offset", "margin")
+
+
+def sign_test_p(a: int, b: int) -> float:
+    """Two-sided exact binomial test of a successes against b under p = 1/2."""
+    n = a + b
+    if n == 0:
+        return 1.0
+    k = min(a, b)
+    tail = sum(math.comb(n, i) for i in range(k + 1)) / 2**n
+    return min(1.0, 2 * tail)
+
+
+def _shapes(run: Path) -> list[str]:
+    names = sorted(p.name for p in run.iterdir() if p.is_dir())
+    return [n[: -len("_offset")] for n in names if n.endswith("_offset")]
+
+
+def _load(run: Path, shape: str):
+    out = {}
+    for rule in RULES:
+        try:
+            r = load_results(run / f"{shape}_{rule}")
+        except Exception as e:  # an unfinished variant: say so, compare the others
+            print(f"{shape}: {rule} not loadable ({e})", file=sys.stderr)
+            return None
+        order = np.lexsort((r["start.theta_deg"], r["start.y"], r["start.x"]))
+        out[rule] = {k: np.asarray(r[k])[order] for k in ("converged", "failure", "start.x", "start.y", "start.theta_deg")}
+    a, b = out["offset"], out["margin"]
+    for k in ("start.x", "start.y", "start.theta_deg"):
+        if a[k].shape != b[k].shape or not np.allclose(a[k], b[k]):
+            print(f"{shape}: the two rules ran on different starts ({k}); skipped", file=sys.stderr)
+            return None
+    return out
+
+
+def rows(run: Path) -> list[str]:
+    lines = [
+        "| shape | rule | converged | per θ₀ | failures | converged under this rule only | sign test p |",
+        "| --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for shape in _shapes(run):
+        res = _load(run, shape)
+        if res is None:
+            continue
+        conv = {rule: res[rule]["converged"].astype(bool) for rule in RULES}
+        only = {"offset": int(np.sum(conv["offset"] & ~conv["margin"])), "margin": int(np.sum(conv["margin"] & ~conv["offset"]))}
+        p = sign_test_p(only["offset"], only["margin"])
+        thetas = np.unique(res["offset"]["start.theta_deg"])
+        for rule in RULES:
+            c, n = conv[rule], conv[rule].size
+            rate = c.mean()
+            se = math.sqrt(rate * (1 - rate) / n)
+            per = " / ".join(f"{100 * c[res[rule]['start.theta_deg'] == t].mean():.0f}" for t in thetas)
+            fails = Counter(FAILURE_NAMES[int(f)] for f, ok in zip(res[rule]["failure"], c, strict=True) if not ok)
+            ftxt = ", ".join(f"{k} {v}" for k, v in fails.most_common()) or "none"
+            ptxt = ("< 1e-12" if p < 1e-12 else f"{p:.2g}") if rule == "margin" else ""
+            lines.append(
+                f"| {shape} | {rule} | {100 * rate:.1f} % ± {100 * se:.1f} (n = {n}) | {per} % | {ftxt} | {only[rule]} | {ptxt} |"
+            )
+        lines.append(f"<!-- {shape}: θ₀ = {', '.join(f'{t:g}' for t in thetas)} deg -->")
+    return lines
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("run", type=Path, help="the run directory of a sweeps/shapes_margin*.toml study")
+    args = ap.parse_args()
+    if not args.run.is_dir():
+        print(f"error: {args.run} is not a directory", file=sys.stderr)
+        return 2
+    print("\n".join(rows(args.run)))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
