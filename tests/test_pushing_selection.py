@@ -117,16 +117,25 @@ def test_no_admissible_pair_is_a_flag_not_an_exception():
     assert bool(_chooser()(poly, 5.0, 0.0, 0.0, 1e-3).feasible)  # the same cone from a start it can push
 
 
+TWO_STARTS = [(4.0, -6.0, math.radians(-40.0)), (-3.0, -8.0, math.radians(30.0))]
+
+
+def _first_view(q, s):
+    """The controller's model and the true contacts after the first image, as the rollout makes them."""
+    see = make_eye(q, s)
+    k_target, k_calib, k_run = jax.random.split(q.key, 3)
+    k0, _ = jax.random.split(k_run)
+    model, _, contacts = initial_view(q, s, see, (k_target, k_calib, k0), jnp.float64)
+    return model, contacts
+
+
 def test_the_loop_pushes_at_the_pairs_the_selection_picked():
     s = LoopSettings.paper(pushing_points="margin", n_frames=20, dtype="float64")
     assert s.pushing_points == PushingRule.MARGIN
-    p = RolloutParams.paper(starts=[(4.0, -6.0, math.radians(-40.0)), (-3.0, -8.0, math.radians(30.0))], dtype=jnp.float64)
+    p = RolloutParams.paper(starts=TWO_STARTS, dtype=jnp.float64)
 
     def one(q):
-        see = make_eye(q, s)
-        k_target, k_calib, k_run = jax.random.split(q.key, 3)
-        k0, _ = jax.random.split(k_run)
-        model, _, contacts = initial_view(q, s, see, (k_target, k_calib, k0), jnp.float64)
+        model, contacts = _first_view(q, s)
         return model.choice, model.pp, contacts.pp, rollout(q, s).summary
 
     choice, pp_bar, pp_true, summary = jax.jit(jax.vmap(one))(p)
@@ -143,13 +152,10 @@ def test_with_face_normals_the_margin_rule_pushes_along_one_of_them():
     controller's polygon only, so both contacts it picks are on the pushed face, whose inward normal is the
     motion direction d = (-sin delta, cos delta)."""
     s = LoopSettings.paper(pushing_points="margin", direction_set="face_normals", n_frames=2, dtype="float64")
-    p = RolloutParams.paper(starts=[(4.0, -6.0, math.radians(-40.0)), (-3.0, -8.0, math.radians(30.0))], dtype=jnp.float64)
+    p = RolloutParams.paper(starts=TWO_STARTS, dtype=jnp.float64)
 
     def one(q):
-        see = make_eye(q, s)
-        k_target, k_calib, k_run = jax.random.split(q.key, 3)
-        k0, _ = jax.random.split(k_run)
-        model, _, _ = initial_view(q, s, see, (k_target, k_calib, k0), jnp.float64)
+        model, _ = _first_view(q, s)
         return model.choice, model.pp
 
     choice, pp_bar = jax.jit(jax.vmap(one))(p)
