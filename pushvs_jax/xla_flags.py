@@ -2,8 +2,8 @@
 
 XLA:CPU emits its fused kernels through MLIR fusion emitters by default.  With its older LLVM IR emitters
 (``--xla_cpu_use_fusion_emitters=false``) the closed loop's programs compile in about two thirds of the time
-and run as fast: on the 2-core CPU, the ideal loop (batch 512, 20 s) 18.6 s against 28.2 s of compile, 3.02 s
-against 3.00 s of run; the camera Jacobian of ``pushvs sensitivity`` 27.0 s against 36.6-39.7 s
+and run as fast: on the 2-core CPU, the ideal loop (batch 512, 20 s) compiles in 17-19 s against 22-28 s, the
+camera Jacobian of ``pushvs sensitivity`` in 27-38 s against 37-54 s, and the test suite takes half the time
 (``python benchmarks/cpu_compile_flags.py``; docs/performance.md, "Compiling on a CPU").  Results agree to
 rounding: the golden outputs (float64, 1e-9) hold under both.
 
