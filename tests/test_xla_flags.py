@@ -24,6 +24,15 @@ def test_a_flag_the_user_set_is_kept_as_set():
         assert env["XLA_FLAGS"] == f"--xla_dump_to=/tmp/x {value}"
 
 
+def test_a_jaxlib_whose_xla_may_not_know_the_flag_gets_none():
+    """XLA ends the process on an unknown flag: outside the releases checked, nothing is added."""
+    for version in ("0.11.2", "0.8.3", "1.0.0", "garbage"):
+        env = {"XLA_FLAGS": "--xla_dump_to=/tmp/x"}
+        assert apply_cpu_compile_flags(env, jaxlib_version=version) == [] and env == {"XLA_FLAGS": "--xla_dump_to=/tmp/x"}
+    env = {}
+    assert apply_cpu_compile_flags(env, jaxlib_version="0.9.2") == ["--xla_cpu_use_fusion_emitters=false"]
+
+
 def test_the_suite_and_the_command_compile_with_them():
     """conftest applies them before JAX starts; `pushvs` does first thing in main(), before any computation."""
     assert all(f"--{k}={v}" in os.environ["XLA_FLAGS"].split() for k, v in CPU_FLAGS.items())
