@@ -5,7 +5,8 @@ XLA:CPU emits its fused kernels through MLIR fusion emitters by default.  With i
 and run as fast: on the 2-core CPU, the ideal loop (batch 512, 20 s) compiles in 17-19 s against 22-28 s, the
 camera Jacobian of ``pushvs sensitivity`` in 27-38 s against 37-54 s, and the test suite takes half the time
 (``python benchmarks/cpu_compile_flags.py``; docs/performance.md, "Compiling on a CPU").  Results agree to
-rounding: the golden outputs (float64, 1e-9) hold under both.
+rounding, not bit for bit: the golden outputs were re-recorded under it (no failure code, flag or count
+changed; floats moved by at most 3e-12 on the ideal plant's 120 s pushes and 7.5e-7 over MJX's 2 s).
 
 The flag is an XLA debug option for the CPU compiler only; a GPU's programs are compiled as before.  It acts
 only if it is in ``XLA_FLAGS`` before JAX starts its CPU backend (the first computation), so ``pushvs``
