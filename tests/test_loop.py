@@ -76,6 +76,18 @@ def test_lyapunov_non_increasing_along_rollouts(paper):
 
 
 @PAPER_GROUP
+def test_start_view_is_the_rollouts_start(paper):
+    """loop.start_view alone makes the choice the rollouts made: their delta and pushing points."""
+    cfg, s, _traj = paper
+    settings = settings_from_config(cfg, record=False)
+    model, contacts = jax.jit(jax.vmap(lambda q: loop.start_view(q, settings)))(params_from_config(cfg))
+    np.testing.assert_allclose(np.asarray(model.delta), s["delta"], atol=1e-6)
+    assert np.all(np.asarray(model.feasible))
+    # The true contacts are the controller's, in metres (its polygon is in units of L; noise-free, the same box).
+    np.testing.assert_allclose(np.asarray(contacts.pp.w), L * np.asarray(model.pp.w), rtol=1e-4)
+
+
+@PAPER_GROUP
 def test_moving_the_camera_leaves_the_trajectory_unchanged(paper):
     _cfg, s, traj = paper
     cfg2 = load_config(overrides=["run.horizon_s=60", "rectifier.mode=fused", "camera.eye=[-7.0,-16.0,8.0]",

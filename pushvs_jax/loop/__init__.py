@@ -1,7 +1,7 @@
 """The closed loop: plant -> camera -> vision -> law -> robots -> plant, as one ``jax.lax.scan``.
 
 ``settings``: what a rollout takes and gives (``LoopSettings``, ``RolloutParams``, ``RolloutOutput``);
-``carry``: the named state between camera frames; ``rollout``: ``rollout`` and ``batched_rollout``.
+``carry``: the named state between camera frames; ``rollout``: ``rollout``, ``batched_rollout`` and ``start_view``.
 """
 
 from ..sim.plant import Plant as Plant
@@ -16,6 +16,7 @@ from .rollout import calibration_poses as calibration_poses
 from .rollout import frame_step as frame_step
 from .rollout import initial_view as initial_view
 from .rollout import rollout as rollout
+from .rollout import start_view as start_view
 from .rollout import summarise as summarise
 from .settings import ContactSemantics as ContactSemantics
 from .settings import ContactSpeeds as ContactSpeeds

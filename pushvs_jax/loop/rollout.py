@@ -884,6 +884,31 @@ def _scan_frames(step, carry0: FrameCarry, keys, settings: LoopSettings):
     return carry, None, None
 
 
+def _in_dtype(params: RolloutParams, dtype) -> RolloutParams:
+    return jax.tree.map(lambda x: jnp.asarray(x, dtype) if jnp.issubdtype(jnp.asarray(x).dtype, jnp.floating) else x, params)
+
+
+def _begin(p: RolloutParams, settings: LoopSettings, see: Eye, dtype):
+    """The rollout's keys and ``initial_view``: (model, rectifier, true contacts, the key of the frames)."""
+    k_target, k_calib, k_run = jax.random.split(p.key, 3)
+    k0, k_run = jax.random.split(k_run)
+    model, rect, contacts = initial_view(p, settings, see, (k_target, k_calib, k0), dtype)
+    return model, rect, contacts, k_run
+
+
+def start_view(params: RolloutParams, settings: LoopSettings) -> tuple[ControllerModel, TrueContacts]:
+    """The start of :func:`rollout` alone: what the controller chose from its first image, and where the robots stand.
+
+    The same program as the rollout's start (its noise keys, its kernels), so the choice is the one the rollout
+    made: for asking why a rollout failed (``sweeps/margin_offsets.py``).  One rollout (no batch axis).
+    """
+    with kernel_style(settings.vision_kernels):
+        dtype = settings.float_dtype
+        p = _in_dtype(params, dtype)
+        model, _, contacts, _ = _begin(p, settings, make_eye(p, settings), dtype)
+        return model, contacts
+
+
 def rollout(params: RolloutParams, settings: LoopSettings) -> RolloutOutput:
     """One closed-loop rollout on the plant ``settings.backend``.
 
@@ -896,11 +921,9 @@ def rollout(params: RolloutParams, settings: LoopSettings) -> RolloutOutput:
     """
     with kernel_style(settings.vision_kernels):
         dtype = settings.float_dtype
-        p = jax.tree.map(lambda x: jnp.asarray(x, dtype) if jnp.issubdtype(jnp.asarray(x).dtype, jnp.floating) else x, params)
+        p = _in_dtype(params, dtype)
         see = make_eye(p, settings)
-        k_target, k_calib, k_run = jax.random.split(p.key, 3)
-        k0, k_run = jax.random.split(k_run)
-        model, rect, contacts = initial_view(p, settings, see, (k_target, k_calib, k0), dtype)
+        model, rect, contacts, k_run = _begin(p, settings, see, dtype)
         plant = get_plant(settings.backend)(p, settings, p.start, contacts.delta, contacts.pp, contacts.faces)
         rho0 = jnp.sqrt(jnp.sum(p.start[:2] ** 2))
         carry0 = batched_like(initial_carry(p, model, rect, plant, dtype), p.start)
