@@ -23,7 +23,7 @@ from .study.config import FIGURE_KINDS, ConfigError, apply_overrides, full_size,
 from .study.experiment import BackendUnavailable, reproduce_paper, require_backend
 from .study.optimize import run_optimize
 from .study.sensitivity import run_sensitivity
-from .study.sweep import STALL_FACTOR, STALL_MIN_S, RunDirConflict, RunDirError, load_study, run_study
+from .study.sweep import STALL_FACTOR, STALL_MIN_S, RunDirConflict, RunDirError, load_results, load_study, run_study
 from .tools.bench import format_table, run_bench
 from .tools.profiling import format_profile, profile
 from .xla_flags import apply_cpu_compile_flags
@@ -171,6 +171,7 @@ def _run(args) -> int:
         stall_factor=args.stall_factor,
         stall_min_s=args.stall_min_s,
         log=LOG.info,  # progress lines: diagnostics (-q silences them); the results below go to stdout
+        only=args.variant,
     )
     if rank != 0:
         LOG.info(f"process {rank}: done; process 0 prints the results and draws the figures")
@@ -178,6 +179,12 @@ def _run(args) -> int:
         return 0
     if _process_count() > 1:
         leave(rank)  # the others have finished: the results below are process 0's alone
+    if args.variant:
+        for name in args.variant:
+            print("\n".join(_summary_lines(name, load_results(out / name))))
+        print(f"results: pushvs_jax.load_results({str(out / args.variant[0])!r}) (one per variant directory)")
+        LOG.info(f"figures skipped (--variant: draw them with pushvs plot {out} once every variant has run)")
+        return 0
     for name, res in load_study(out).items():
         print("\n".join(_summary_lines(name, res)))
     print(
@@ -320,6 +327,13 @@ def build_parser() -> argparse.ArgumentParser:
     u.add_argument("--no-progress", action="store_true", help="no progress bar")
     u.add_argument("--full", action="store_true", help="the full-size sweep of the config's [sweep.full] table (GPU-sized)")
     u.add_argument("--no-plots", action="store_true", help="skip the figures (draw them later with pushvs plot DIR)")
+    u.add_argument(
+        "--variant",
+        action="append",
+        metavar="NAME",
+        help="run this variant of the config's [sweep.variants] only (repeatable); runs of the others into the same --out, "
+        "one after another or side by side, complete the study (figures: pushvs plot DIR once all have run)",
+    )
     u.add_argument(
         "--stall-factor",
         type=NON_NEGATIVE,

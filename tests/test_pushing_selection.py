@@ -20,8 +20,7 @@ from pushvs_jax.control import (
     pair_margins,
     pushing_points,
 )
-from pushvs_jax.loop import LoopSettings, PushingRule, RolloutParams, initial_view, rollout
-from pushvs_jax.loop.rollout import make_eye
+from pushvs_jax.loop import LoopSettings, PushingRule, RolloutParams, rollout, start_view
 
 L = math.sqrt(0.8)  # the shapes of sweeps/shapes.toml, in units of their size L
 SHAPES = {
@@ -76,6 +75,28 @@ def test_the_chosen_pair_is_a_scored_candidate_with_the_documented_margins(name)
         assert float(c.margin) >= MIN_MARGIN
 
 
+@pytest.mark.parametrize("name", list(SHAPES))
+def test_the_wide_stance_takes_the_widest_pair_meeting_the_margin(name):
+    """widest = f (control.margin_stance = "wide"): the same direction, and at it the widest candidate offset of
+    tier 2 up to f of the half-width; the default takes the narrowest there (its margins grow toward the centre)."""
+    poly = jnp.asarray(SHAPES[name])
+    rho, a0, phi, mu = 7.0, 0.3, math.radians(10.0), 0.6
+    narrow = _chooser()(poly, rho, a0, phi, mu)
+    wide = jax.jit(
+        lambda poly: choose_pushing(
+            PAPER_GAINS, rho, a0, phi, poly, mu, directions=GRID, min_offset=MIN_OFFSET, min_margin=MIN_MARGIN, widest=0.9
+        )
+    )(poly)
+    assert float(wide.delta) == float(narrow.delta) and int(wide.tier) == int(narrow.tier) == 2
+    m = _margins(poly, rho, a0, phi, mu, wide.delta, MIN_OFFSET)
+    ws, W = np.asarray(m.ws), float(m.W)
+    ok = (np.asarray(m.tier) == 2) & (ws <= 0.9 * W)
+    assert ok.any() and float(wide.w) == ws[ok].max()
+    assert float(wide.margin) >= MIN_MARGIN and float(wide.width_fraction) <= 0.9
+    assert float(narrow.w) == pytest.approx(MIN_OFFSET)  # the narrowest admissible offset
+    assert float(wide.w) > float(narrow.w)
+
+
 def test_the_room_margin_is_the_net_turn_slide_on_the_contacts_face():
     # The box pushed along its rear face's normal: each contact slides along that face by r_y * phi (t.e = 1).
     poly = jnp.asarray(SHAPES["box"])
@@ -120,22 +141,13 @@ def test_no_admissible_pair_is_a_flag_not_an_exception():
 TWO_STARTS = [(4.0, -6.0, math.radians(-40.0)), (-3.0, -8.0, math.radians(30.0))]
 
 
-def _first_view(q, s):
-    """The controller's model and the true contacts after the first image, as the rollout makes them."""
-    see = make_eye(q, s)
-    k_target, k_calib, k_run = jax.random.split(q.key, 3)
-    k0, _ = jax.random.split(k_run)
-    model, _, contacts = initial_view(q, s, see, (k_target, k_calib, k0), jnp.float64)
-    return model, contacts
-
-
 def test_the_loop_pushes_at_the_pairs_the_selection_picked():
     s = LoopSettings.paper(pushing_points="margin", n_frames=20, dtype="float64")
     assert s.pushing_points == PushingRule.MARGIN
     p = RolloutParams.paper(starts=TWO_STARTS, dtype=jnp.float64)
 
     def one(q):
-        model, contacts = _first_view(q, s)
+        model, contacts = start_view(q, s)
         return model.choice, model.pp, contacts.pp, rollout(q, s).summary
 
     choice, pp_bar, pp_true, summary = jax.jit(jax.vmap(one))(p)
@@ -155,7 +167,7 @@ def test_with_face_normals_the_margin_rule_pushes_along_one_of_them():
     p = RolloutParams.paper(starts=TWO_STARTS, dtype=jnp.float64)
 
     def one(q):
-        model, _ = _first_view(q, s)
+        model, _ = start_view(q, s)
         return model.choice, model.pp
 
     choice, pp_bar = jax.jit(jax.vmap(one))(p)

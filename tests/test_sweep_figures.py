@@ -83,6 +83,14 @@ def test_bad_study_keys_exit_2(tmp_path, capsys, body, key, words):
     assert not (tmp_path / "o").exists()
 
 
+def test_an_unknown_variant_exits_2_naming_it(tmp_path, capsys):
+    f = tmp_path / "s.toml"
+    f.write_text('[sweep.axes]\n"gains.k_alpha" = [0.5]\n[sweep.variants.a]\n[sweep.variants.b]\n')
+    assert main(["run", str(f), "--out", str(tmp_path / "o"), "--variant", "c", "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert "'c'" in err and "a, b" in err and not (tmp_path / "o" / "a").exists()
+
+
 def test_full_flag_needs_a_full_table(tmp_path, capsys):
     f = tmp_path / "s.toml"
     f.write_text('[sweep.axes]\n"gains.k_alpha" = [0.5]\n')
@@ -173,7 +181,14 @@ start = [0.0, -6.0, 0.0]
     f = tmp_path / "pose.toml"
     f.write_text(text)
     out = tmp_path / "o"
+    # --variant: that variant alone (no figures: the study is not complete); then the whole study completes it
+    assert main(["run", str(f), "--out", str(out), "--no-progress", "--variant", "without_22"]) == 0
+    assert sorted(p.name for p in out.iterdir() if p.is_dir()) == ["without_22"]
+    assert not (out / "figures").exists()
+    done = {c.name: c.stat().st_mtime_ns for c in (out / "without_22" / "chunks").glob("*.npz")}
+    assert done
     assert main(["run", str(f), "--out", str(out), "--no-progress"]) == 0
+    assert {c.name: c.stat().st_mtime_ns for c in (out / "without_22" / "chunks").glob("*.npz")} == done  # not rerun
     studies = load_study(out)
     assert list(studies) == ["with_22", "without_22"]
     for name, res in studies.items():

@@ -36,7 +36,9 @@ The score (lexicographic, best first)
    overshoot and the heading lag, and least V alone would settle on the boundary margin = 0);
 3. among the pairs of rule 2: the least V (31) at δ, the objective of (22) (V depends on δ only);
    if no admissible pair meets rule 2: the largest margin instead (the pair closest to making the turn);
-4. at the chosen δ: the largest margin.
+4. at the chosen δ: the largest margin (or, with ``widest``, ``control.margin_stance = "wide"``: the widest offset
+   of rule 2 up to that fraction of the half-width: the margins above credit a narrow stance, which sticking
+   contacts, turning the object by the robots' lever, do not bear; docs/shapes.md).
 
 Why lexicographic and not a weighted sum: the requirements are of different kinds (the cones and (21) are
 hard; ``rate`` and ``room`` predict a lost contact; V measures the manoeuvre), a weight between them would
@@ -180,11 +182,17 @@ def choose_pushing(
     min_margin=0.0,
     vertex_clearance=0.02,
     n_candidates: int = 33,
+    widest=None,
 ) -> PushingChoice:
     """The direction and the two pushing points together, by the score of the module docstring.
 
     Args:
       directions: the directions scored, (M,) (static length); None: ``N_GRID`` over [-pi, pi).
+      widest: None: rule 4 as the module docstring says (the largest margin at the chosen delta).  A fraction
+        f in (0, 1]: at the chosen delta, the widest offset of tier 2 (margin >= min_margin) up to f of the
+        half-width instead, if there is one (``control.margin_stance = "wide"``: sticking contacts turn the
+        object with the robots' lever, which the margins of the docstring, made for sliding contacts, do not
+        credit); else rule 4.  The direction does not depend on it (rules 1-3 score the best pair per delta).
       the others: as ``pair_margins`` (the first candidate offset is ``min_offset`` itself).
 
     Returns:
@@ -227,6 +235,9 @@ def choose_pushing(
     delta = directions[k]
     m = at(delta)
     j = jnp.argmax(m.score)
+    if widest is not None:
+        wide = m.admissible & (m.ws <= jnp.asarray(widest, dtype) * m.W)
+        j = jnp.where(jnp.any(wide), jnp.argmax(jnp.where(wide, m.ws, -jnp.inf)), j)
     return PushingChoice(
         delta=delta,
         w=m.ws[j],

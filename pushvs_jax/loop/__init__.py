@@ -29,6 +29,7 @@ from .settings import FrameRecord as FrameRecord
 from .settings import HomographyMethod as HomographyMethod
 from .settings import IdealPivot as IdealPivot
 from .settings import LoopSettings as LoopSettings
+from .settings import MarginStance as MarginStance
 from .settings import PushingRule as PushingRule
 from .settings import ReferencePoint as ReferencePoint
 from .settings import RolloutOutput as RolloutOutput

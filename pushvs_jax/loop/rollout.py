@@ -88,6 +88,7 @@ from .settings import (
     FeedforwardRate,
     FrameRecord,
     LoopSettings,
+    MarginStance,
     PushingRule,
     ReferencePoint,
     RolloutOutput,
@@ -283,6 +284,7 @@ def _choose_margin(p: RolloutParams, s0: ImageState, poly_bar, settings: LoopSet
         cones=settings.friction_cones,
         min_offset=settings.min_offset,
         min_margin=settings.min_margin,
+        widest=settings.offset_fraction if settings.margin_stance == MarginStance.WIDE else None,
     )
     feasible = choice.feasible & cone_ok if settings.friction_cones else choice.feasible
     return Choice(choice.delta, feasible, choice.w, choice.width_fraction)

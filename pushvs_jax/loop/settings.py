@@ -47,6 +47,16 @@ class PushingRule(enum.StrEnum):
     MARGIN = "margin"
 
 
+class MarginStance(enum.StrEnum):
+    """The "margin" rule's offset at the chosen direction: the one of largest margin ("margin", the narrowest as a
+    rule: the turning-rate and face-room margins grow as the contacts near the centre line), or the widest whose
+    margin meets min_margin, up to robots.offset_fraction of the half-width ("wide": the long lever sticking
+    contacts need, docs/shapes.md)."""
+
+    MARGIN = "margin"
+    WIDE = "wide"
+
+
 class FeedforwardRate(enum.StrEnum):
     """The omega fed forward into (28): the law's (18), or the object's measured turn over the last frame."""
 
@@ -143,6 +153,7 @@ _ENUM_FIELDS = {
     "homography": HomographyMethod,
     "endgame_law": Endgame,
     "pushing_points": PushingRule,
+    "margin_stance": MarginStance,
 }
 
 
@@ -221,6 +232,7 @@ class LoopSettings:
     pushing_points: PushingRule = PushingRule.OFFSET  # paper.PUSHING_POINTS
     min_offset: float = paper.MIN_OFFSET  # units of L: "margin": the least lateral offset of the two contacts
     min_margin: float = paper.MIN_MARGIN  # "margin": the margin a pair needs before (22)'s V ranks it
+    margin_stance: MarginStance = MarginStance.MARGIN  # paper.MARGIN_STANCE: "margin": the offset taken at the chosen delta
 
     @property
     def n_vertices(self) -> int:

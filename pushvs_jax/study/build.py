@@ -22,7 +22,7 @@ import numpy as np
 
 from ..control import Gains
 from ..geometry import centred_polygon
-from ..loop import Endgame, HomographyMethod, LoopSettings, PushingRule, RolloutParams, VisionFilter
+from ..loop import Endgame, HomographyMethod, LoopSettings, MarginStance, PushingRule, RolloutParams, VisionFilter
 from ..runtime import on_host
 from ..sim.camera import Camera, look_at
 from ..vision import RectifierMode
@@ -145,6 +145,7 @@ def settings_from_config(cfg: Config, record: bool = True) -> LoopSettings:
         pushing_points=PushingRule(cfg.control.pushing_points),
         min_offset=cfg.control.min_offset,
         min_margin=cfg.control.min_margin,
+        margin_stance=MarginStance(cfg.control.margin_stance),
     )
 
 

@@ -48,6 +48,7 @@ import os
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import jax
@@ -58,7 +59,7 @@ from ..loop import batched_rollout
 from ..runtime import Stalled, call_with_limit
 from .build import params_for_rows, params_from_config, settings_from_config
 from .cluster import Group, Plan, ProcessesLost
-from .config import Config, config_hash, config_to_dict, variant_configs
+from .config import Config, ConfigError, config_hash, config_to_dict, variant_configs
 from .io import (
     arrays_digest,
     claim,
@@ -806,16 +807,27 @@ def run_study(
     log=print,
     stall_factor: float | None = STALL_FACTOR,
     stall_min_s: float = STALL_MIN_S,
+    only: Sequence[str] | None = None,
 ) -> Path:
     """``run_sweep`` for a config with or without ``[sweep.variants]``; returns the directory.
 
     Without variants the run is ``out_dir`` itself.  With variants each is a
     run in ``out_dir/NAME`` and ``out_dir/study.json`` lists them; every
     variant's config is built (and validated) before the first rollout.
+    ``only``: run these variants alone (``pushvs run --variant``; the study is
+    the whole config's, so runs of other variants into the same directory,
+    one after the other or side by side, complete it).  A name the config
+    does not have is a ``ConfigError`` naming it, before any work.
     """
     out = Path(out_dir)
     check_writable(out)
     variants = variant_configs(cfg, file)
+    if only is not None:
+        names = [n for n, _ in variants]
+        unknown = [n for n in only if n not in names]
+        if unknown:
+            have = ", ".join(str(n) for n in names) if names != [None] else "none (the config has no [sweep.variants])"
+            raise ConfigError(file, "sweep.variants", f"no variant named {', '.join(map(repr, unknown))} (the config's: {have})")
     if variants[0][0] is None:
         return run_sweep(
             cfg,
@@ -847,6 +859,8 @@ def run_study(
     out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(study, doc)
     for i, (name, vcfg) in enumerate(variants):
+        if only is not None and name not in only:
+            continue
         log(f"variant {i + 1}/{len(variants)}: {name}")
         run_sweep(
             vcfg,

@@ -461,6 +461,12 @@ class ControlConfig:
         '"margin": the margin (the least of the cone, turning-rate and face-room fractions) a pair needs before V of (22) ranks it, in [0, 1)',
         late=True,
     )
+    margin_stance: Literal["margin", "wide"] = _f(
+        P.MARGIN_STANCE,
+        "",
+        '"margin": the offset taken at the chosen direction: "margin" = the one of largest margin (the narrowest as a rule: the turning-rate and face-room margins grow toward the centre line); "wide" = the widest whose margin meets min_margin, up to robots.offset_fraction of the half-width (the long lever sticking contacts need on the MJX plant; docs/shapes.md)',
+        late=True,
+    )
     ideal_pivot: IdealPivot = _f(
         IdealPivot(P.IDEAL_PIVOT),
         "",
