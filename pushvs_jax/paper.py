@@ -130,7 +130,7 @@ ENDGAME_RHO = 0.1  # units of L: "hold_bearing" holds the target's bearing below
 PUSHING_POINTS = "offset"  # "offset" (robots.offset_fraction after (22)) | "margin" (with the direction, by a margin)
 MIN_OFFSET = 0.2  # units of L: "margin": the least lateral offset (two robots of 0.15 m radius side by side on 0.8 m^2)
 MIN_MARGIN = 0.2  # "margin": the margin a pair needs before V (22) ranks it
-MARGIN_STANCE = "margin"  # "margin": at the chosen delta, the offset of largest margin | "wide": the widest meeting min_margin
+MARGIN_STANCE = "margin"  # "margin": at the chosen delta, the offset of largest margin | "wide": the widest admissible
 
 # [[cases]]: start poses (x m, y m, theta deg), each pushed to (0, 0, 0)
 CASES = (("case0", (4.0, -6.0, -50.0)), ("case1", (2.0, -11.0, 0.0)), ("case2", (-3.0, -8.0, 40.0)))

@@ -76,9 +76,9 @@ def test_the_chosen_pair_is_a_scored_candidate_with_the_documented_margins(name)
 
 
 @pytest.mark.parametrize("name", list(SHAPES))
-def test_the_wide_stance_takes_the_widest_pair_meeting_the_margin(name):
-    """widest = f (control.margin_stance = "wide"): the same direction, and at it the widest candidate offset of
-    tier 2 up to f of the half-width; the default takes the narrowest there (its margins grow toward the centre)."""
+def test_the_wide_stance_takes_the_widest_admissible_offset(name):
+    """widest = f (control.margin_stance = "wide"): the same direction, and at it the widest admissible candidate
+    offset up to f of the half-width; the default takes the narrowest there (its margins grow toward the centre)."""
     poly = jnp.asarray(SHAPES[name])
     rho, a0, phi, mu = 7.0, 0.3, math.radians(10.0), 0.6
     narrow = _chooser()(poly, rho, a0, phi, mu)
@@ -90,9 +90,10 @@ def test_the_wide_stance_takes_the_widest_pair_meeting_the_margin(name):
     assert float(wide.delta) == float(narrow.delta) and int(wide.tier) == int(narrow.tier) == 2
     m = _margins(poly, rho, a0, phi, mu, wide.delta, MIN_OFFSET)
     ws, W = np.asarray(m.ws), float(m.W)
-    ok = (np.asarray(m.tier) == 2) & (ws <= 0.9 * W)
+    ok = np.asarray(m.admissible) & (ws <= 0.9 * W)
     assert ok.any() and float(wide.w) == ws[ok].max()
-    assert float(wide.margin) >= MIN_MARGIN and float(wide.width_fraction) <= 0.9
+    assert float(wide.width_fraction) <= 0.9
+    assert float(wide.margin) == pytest.approx(float(np.asarray(m.margin)[ws == ws[ok].max()][0]), rel=1e-12)
     assert float(narrow.w) == pytest.approx(MIN_OFFSET)  # the narrowest admissible offset
     assert float(wide.w) > float(narrow.w)
 

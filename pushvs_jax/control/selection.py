@@ -36,9 +36,10 @@ The score (lexicographic, best first)
    overshoot and the heading lag, and least V alone would settle on the boundary margin = 0);
 3. among the pairs of rule 2: the least V (31) at δ, the objective of (22) (V depends on δ only);
    if no admissible pair meets rule 2: the largest margin instead (the pair closest to making the turn);
-4. at the chosen δ: the largest margin (or, with ``widest``, ``control.margin_stance = "wide"``: the widest offset
-   of rule 2 up to that fraction of the half-width: the margins above credit a narrow stance, which sticking
-   contacts, turning the object by the robots' lever, do not bear; docs/shapes.md).
+4. at the chosen δ: the largest margin.  Or, with ``widest`` (``control.margin_stance = "wide"``): the widest
+   admissible offset (rule 1) up to that fraction of the half-width.  The margins above credit a narrow stance
+   (rate and room grow as w shrinks), which suits sliding contacts; sticking contacts turn the object by the
+   robots' lever and lose contact when narrow (docs/shapes.md), and they do not slide along the face.
 
 Why lexicographic and not a weighted sum: the requirements are of different kinds (the cones and (21) are
 hard; ``rate`` and ``room`` predict a lost contact; V measures the manoeuvre), a weight between them would
@@ -189,10 +190,9 @@ def choose_pushing(
     Args:
       directions: the directions scored, (M,) (static length); None: ``N_GRID`` over [-pi, pi).
       widest: None: rule 4 as the module docstring says (the largest margin at the chosen delta).  A fraction
-        f in (0, 1]: at the chosen delta, the widest offset of tier 2 (margin >= min_margin) up to f of the
-        half-width instead, if there is one (``control.margin_stance = "wide"``: sticking contacts turn the
-        object with the robots' lever, which the margins of the docstring, made for sliding contacts, do not
-        credit); else rule 4.  The direction does not depend on it (rules 1-3 score the best pair per delta).
+        f in (0, 1]: at the chosen delta, the widest admissible offset (rule 1) up to f of the half-width instead,
+        if there is one (``control.margin_stance = "wide"``, for sticking contacts; the module docstring); else
+        rule 4.  The direction does not depend on it (rules 1-3 score the best pair per delta).
       the others: as ``pair_margins`` (the first candidate offset is ``min_offset`` itself).
 
     Returns:

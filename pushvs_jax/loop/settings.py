@@ -49,9 +49,9 @@ class PushingRule(enum.StrEnum):
 
 class MarginStance(enum.StrEnum):
     """The "margin" rule's offset at the chosen direction: the one of largest margin ("margin", the narrowest as a
-    rule: the turning-rate and face-room margins grow as the contacts near the centre line), or the widest whose
-    margin meets min_margin, up to robots.offset_fraction of the half-width ("wide": the long lever sticking
-    contacts need, docs/shapes.md)."""
+    rule: the turning-rate and face-room margins grow as the contacts near the centre line), or the widest
+    admissible one up to robots.offset_fraction of the half-width ("wide": the long lever sticking contacts need,
+    docs/shapes.md)."""
 
     MARGIN = "margin"
     WIDE = "wide"

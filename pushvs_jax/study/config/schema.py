@@ -464,7 +464,7 @@ class ControlConfig:
     margin_stance: Literal["margin", "wide"] = _f(
         P.MARGIN_STANCE,
         "",
-        '"margin": the offset taken at the chosen direction: "margin" = the one of largest margin (the narrowest as a rule: the turning-rate and face-room margins grow toward the centre line); "wide" = the widest whose margin meets min_margin, up to robots.offset_fraction of the half-width (the long lever sticking contacts need on the MJX plant; docs/shapes.md)',
+        '"margin": the offset taken at the chosen direction: "margin" = the one of largest margin (the narrowest as a rule: the turning-rate and face-room margins grow toward the centre line); "wide" = the widest admissible one (the cones, the vertex clearance, min_offset, (21)) up to robots.offset_fraction of the half-width, its margins not applied (the long lever sticking contacts need on the MJX plant; docs/shapes.md)',
         late=True,
     )
     ideal_pivot: IdealPivot = _f(
