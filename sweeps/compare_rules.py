@@ -80,7 +80,12 @@ def rows(run: Path, rules: tuple[str, str] = RULES, against: Path | None = None)
             rate = c.mean()
             se = math.sqrt(rate * (1 - rate) / n)
             per = " / ".join(f"{100 * c[res[rule]['start.theta_deg'] == t].mean():.0f}" for t in thetas)
-            fails = Counter(FAILURE_NAMES[int(f)] for f, ok in zip(res[rule]["failure"], c, strict=True) if not ok)
+            # no failure code and not converged: the run stopped outside the tolerance (or ran out of time)
+            fails = Counter(
+                FAILURE_NAMES[int(f)] if int(f) else "stopped_outside_tolerance"
+                for f, ok in zip(res[rule]["failure"], c, strict=True)
+                if not ok
+            )
             ftxt = ", ".join(f"{k} {v}" for k, v in fails.most_common()) or "none"
             ptxt = ("< 1e-12" if p < 1e-12 else f"{p:.2g}") if rule == rb else ""
             lines.append(
