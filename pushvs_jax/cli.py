@@ -11,6 +11,7 @@ import logging
 import math
 import os
 import sys
+from pathlib import Path
 
 import numpy as np
 
@@ -217,9 +218,11 @@ def _plot(args) -> int:
     from .viz.sweeps import plot_study
 
     try:
-        plot_study(args.dir, fig_dir=args.out, kind=args.kind)
+        plot_study(args.dir, fig_dir=args.out, kind=args.kind, partial=args.partial)
     except (FileNotFoundError, ValueError) as e:
-        print(f"error: {e}", file=sys.stderr)
+        study = Path(args.dir) / "study.json"
+        hint = "; a study whose variants have not all run: --partial draws the finished ones" if study.exists() else ""
+        print(f"error: {e}{hint}", file=sys.stderr)
         return 2
     return 0
 
@@ -450,6 +453,11 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("dir", help="a pushvs run output directory")
     q.add_argument("--out", default=None, help="where to write the figures (default: DIR/figures)")
     q.add_argument("--kind", choices=FIGURE_KINDS, default=None, help="figure kind (default: the run's sweep.figures)")
+    q.add_argument(
+        "--partial",
+        action="store_true",
+        help="a study whose variants have not all run (pushvs run --variant): draw the finished ones, naming the others",
+    )
     q.set_defaults(func=_plot)
 
     a = sub.add_parser(

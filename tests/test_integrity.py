@@ -323,6 +323,23 @@ def _cli_run(tmp_path, out, monkeypatch):
 
 
 @GROUP
+def test_two_writers_of_one_file_side_by_side_each_rename_their_own(tmp_path):
+    """Two runs into one directory write its study.json at once (``pushvs run --variant``): a write that
+    starts while another is between writing and renaming its temporary file leaves both whole.  With one
+    temporary name for both, the second rename took the first writer's file and the first one failed."""
+    from pushvs_jax.study.io import write_atomic, write_json_atomic
+
+    path = tmp_path / "study.json"
+
+    def first(tmp):
+        tmp.write_text('{"writer": 1}')
+        write_json_atomic(path, {"writer": 2})  # the other run's whole write, in the middle of this one
+
+    write_atomic(path, first)
+    assert path.read_text() == '{"writer": 1}'  # the last rename wins, and neither failed
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["study.json"]
+
+
 def test_a_file_as_out_exits_2_before_any_work(tmp_path, monkeypatch, capsys):
     f = tmp_path / "results.txt"
     f.write_text("keep me")

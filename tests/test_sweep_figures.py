@@ -185,6 +185,9 @@ start = [0.0, -6.0, 0.0]
     assert main(["run", str(f), "--out", str(out), "--no-progress", "--variant", "without_22"]) == 0
     assert sorted(p.name for p in out.iterdir() if p.is_dir()) == ["without_22"]
     assert not (out / "figures").exists()
+    assert main(["plot", str(out)]) == 2  # with_22 has not run: named, and --partial offered
+    assert main(["plot", str(out), "--partial", "--out", str(tmp_path / "partial")]) == 0
+    assert (tmp_path / "partial" / "pose_region.png").exists()
     done = {c.name: c.stat().st_mtime_ns for c in (out / "without_22" / "chunks").glob("*.npz")}
     assert done
     assert main(["run", str(f), "--out", str(out), "--no-progress"]) == 0

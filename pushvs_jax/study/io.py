@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import fcntl
 import hashlib
+import itertools
 import json
 import os
 import platform
@@ -43,10 +44,18 @@ __all__ = [
 ]
 
 
+_WRITES = itertools.count()
+
+
 def write_atomic(path: Path, write: Callable[[Path], None]) -> None:
-    """``write(tmp)`` then rename ``tmp`` to ``path`` (``tmp`` = ``path`` + ".tmp")."""
+    """``write(tmp)`` then rename ``tmp`` to ``path``.
+
+    ``tmp`` is ``path`` + ".PID.N.tmp", one name per write: two runs writing the same file side by side (the
+    study.json of ``pushvs run --variant`` processes into one directory) each rename their own whole file, the
+    last one winning; with one shared name the first rename took the other's file from under it.
+    """
     path = Path(path)
-    tmp = path.with_name(path.name + ".tmp")
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.{next(_WRITES)}.tmp")
     with protected_write():
         write(tmp)
         with open(tmp, "rb+") as f:

@@ -349,7 +349,7 @@ def _prepare_dir(cfg: Config, out: Path, h: str, restart: bool, log) -> bool:
         for f in chunks_dir.glob("chunk_*.npz"):
             f.unlink()
     chunks_dir.mkdir(parents=True, exist_ok=True)
-    for f in chunks_dir.glob("chunk_*.npz.tmp"):  # a chunk being written when a run stopped (not a live run's)
+    for f in chunks_dir.glob("chunk_*.npz*.tmp"):  # a chunk being written when a run stopped (not a live run's)
         k = int(f.name[len("chunk_") : len("chunk_") + 5])
         if claim_owner(_claim_path(chunks_dir, k)) is None:
             f.unlink(missing_ok=True)
