@@ -5,8 +5,9 @@
 For every variant of the config (or the one named) re-runs the start of each rollout (the target image, the
 calibration, the first image and the choice of the direction and the pushing points: ``loop.initial_view``, on
 the saved design rows with their noise keys, so the very choice the sweep's rollouts made) and prints, per start,
-the direction delta, the offset w (units of L) and its fraction of the half-width available at delta, with the
-rollout's outcome from the saved chunks; then the mean fraction over the converged and the lost starts.  It asks
+the direction delta, the offset w (units of L) and, under the margin rule, its fraction of the half-width
+available at delta, with the rollout's outcome from the saved chunks; then the means over the converged and the
+lost starts.  It asks
 what the rule chose where it failed (docs/shapes.md, "Both rules on the MJX plant").
 """
 
@@ -23,11 +24,14 @@ from pushvs_jax.xla_flags import apply_cpu_compile_flags
 
 def start_choice(settings, q):
     """One rollout's start as the loop runs it: (delta, the offset w, w over the half-width at delta)."""
+    import jax.numpy as jnp
     from pushvs_jax.loop import start_view
 
     model, _ = start_view(q, settings)
-    # "offset": robots.offset_fraction of the half-width; "margin": the fraction chosen with delta.
-    fraction = model.choice.fraction if model.choice.fraction is not None else settings.offset_fraction + 0 * model.pp.w
+    # "margin": the fraction chosen with delta.  "offset" asks for robots.offset_fraction of the half-width and
+    # falls back to the clear candidate nearest it where that is not clear (contacts.pushing_points): its w is
+    # the one used, its fraction not known here (NaN).
+    fraction = model.choice.fraction if model.choice.fraction is not None else jnp.nan * model.pp.w
     return model.delta, model.pp.w, fraction
 
 
@@ -77,6 +81,7 @@ def main() -> int:
         for label, sel in (("converged", conv), ("lost", ~conv)):
             txt = f"{fraction[sel].mean():.2f} over {int(sel.sum())}" if sel.any() else "none"
             print(f"  mean w / W, {label}: {txt}")
+            print(f"  mean w (L), {label}: {w[sel].mean():.3f}" if sel.any() else f"  mean w (L), {label}: none")
     return 0
 
 
