@@ -876,10 +876,26 @@ def run_study(
     return out
 
 
-def load_study(out_dir) -> dict:
-    """{variant name: Results} of a ``run_study`` directory ({None: Results} for a single run)."""
+def load_study(out_dir, partial: bool = False, log=print) -> dict:
+    """{variant name: Results} of a ``run_study`` directory ({None: Results} for a single run).
+
+    partial: a study some of whose variants have not run (``pushvs run --variant``): the finished ones, the
+    others named through ``log`` (FileNotFoundError when none has finished).
+    """
     out = Path(out_dir)
-    if (out / STUDY).exists():
-        doc = _read_json(out / STUDY, ("variants",))
-        return {name: load_results(out / name) for name in doc["variants"]}
-    return {None: load_results(out)}
+    if not (out / STUDY).exists():
+        return {None: load_results(out)}
+    names = _read_json(out / STUDY, ("variants",))["variants"]
+    if not partial:
+        return {name: load_results(out / name) for name in names}
+    studies, missing = {}, []
+    for name in names:
+        try:
+            studies[name] = load_results(out / name)
+        except (FileNotFoundError, ValueError) as e:
+            missing.append(f"{name} ({e})")
+    if not studies:
+        raise FileNotFoundError(f"{out}: no variant of the study has finished ({'; '.join(missing)})")
+    if missing:
+        log(f"partial study: {len(studies)} of {len(names)} variants loaded; not finished: {'; '.join(missing)}")
+    return studies

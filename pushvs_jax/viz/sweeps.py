@@ -59,7 +59,7 @@ from ..sim.camera import project
 from ..study.build import camera_from_config, gains_from_config
 from ..study.config import FIGURE_KINDS, config_from_dict, config_to_dict
 from ..study.experiment import condition_scales
-from ..study.sweep import STUDY, load_results, load_study
+from ..study.sweep import STUDY, load_study
 from .cells import cell_class_fractions, cell_mean, cell_median, cell_mode
 from .classes import (
     CLASS_COLOURS,
@@ -1182,22 +1182,6 @@ def plot_results(studies: dict, cfg, fig_dir, kind: str | None = None, log=print
     return {"figures": paths, "rows": rows, "kind": kind, "dir": str(fig_dir), "classes": maps}
 
 
-def _finished_variants(out: Path, log) -> dict:
-    """{name: Results} of the variants of the study in ``out`` that load; the others named in the log."""
-    names = json.loads((out / STUDY).read_text())["variants"]
-    studies, missing = {}, []
-    for name in names:
-        try:
-            studies[name] = load_results(out / name)
-        except (FileNotFoundError, ValueError) as e:
-            missing.append(f"{name} ({e})")
-    if not studies:
-        raise FileNotFoundError(f"{out}: no variant of the study has finished ({'; '.join(missing)})")
-    if missing:
-        log(f"partial study: {len(studies)} of {len(names)} variants drawn; not finished: {'; '.join(missing)}")
-    return studies
-
-
 def plot_study(out_dir, fig_dir=None, kind: str | None = None, log=print, partial: bool = False) -> dict:
     """Redraw the figures and summary table of a saved sweep; returns ``plot_results``'s dict.
 
@@ -1209,7 +1193,7 @@ def plot_study(out_dir, fig_dir=None, kind: str | None = None, log=print, partia
     (FileNotFoundError when none has finished).
     """
     out = Path(out_dir)
-    studies = _finished_variants(out, log) if partial and (out / STUDY).exists() else load_study(out)
+    studies = load_study(out, partial=partial, log=log)
     first = next(iter(studies.values()))
     if (out / STUDY).exists():
         cfg_dict = json.loads((out / STUDY).read_text())["config"]
