@@ -14,6 +14,7 @@ from pushvs_jax.control.contacts import (
     box_direction_intervals,
     box_polygon,
     cone_margin,
+    cone_margins,
     edge_normals,
     face_direction_intervals,
     pushing_points,
@@ -160,3 +161,45 @@ def test_input_validation():
         pushing_points(BOX[::-1], 0.0, 0.5)
     with pytest.raises(ValueError, match="inside"):
         pushing_points(BOX + 1.0, 0.0, 0.5)
+
+
+# A box, the shapes of the shapes sweep and an irregular pentagon (CCW, G inside).
+GRID_POLYGONS = {
+    "box": BOX,
+    "triangle": regular_polygon(3, 0.6),
+    "pentagon": regular_polygon(5, 0.5, 0.3),
+    "bar": box_polygon(1.5, 0.1),
+    "irregular": jnp.array([[0.5, -0.3], [0.7, 0.4], [-0.2, 0.6], [-0.6, -0.1], [0.0, -0.5]]),
+}
+
+
+@pytest.mark.parametrize("dtype", [jnp.float32, jnp.float64])
+def test_cone_margins_are_cone_margin_at_each_direction(dtype):
+    # The fused form that the direction search of (22) evaluates over its grid gives cone_margin's
+    # values to rounding (its operations are the same; XLA fuses the mapped form differently, an ulp).
+    grid = jnp.linspace(-jnp.pi, jnp.pi, 720, endpoint=False, dtype=dtype)
+    mapped = jax.jit(lambda P, g, mu, wf: jax.vmap(lambda d: cone_margin(P, d, mu, width_fraction=wf))(g))
+    fused = jax.jit(lambda P, g, mu, wf: cone_margins(P, g, mu, width_fraction=wf))
+    eps = float(jnp.finfo(dtype).eps)
+    for name, poly in GRID_POLYGONS.items():
+        poly = jnp.asarray(poly, dtype)
+        for mu, wf in ((0.3, 0.5), (1.2, 0.9)):
+            a, b = mapped(poly, grid, mu, wf), fused(poly, grid, mu, wf)
+            assert b.shape == grid.shape and b.dtype == dtype
+            np.testing.assert_allclose(b, a, rtol=0, atol=8 * eps, err_msg=f"{name}, mu {mu}, fraction {wf}")
+            if mu < 1:  # a narrow cone: the comparison covers admissible and inadmissible directions
+                assert float(jnp.min(a)) < 0 < float(jnp.max(a)), name
+    # a desired offset w (clipped to the half-width), a coarse grid of offsets and a wide vertex clearance,
+    # where each candidate and the clearance decide some directions' margins
+    for name in ("irregular", "triangle"):
+        poly = jnp.asarray(GRID_POLYGONS[name], dtype)
+        for kw in ({"w": 0.05}, {"w": 10.0}, {"w": 0.31, "n_candidates": 3, "vertex_clearance": 0.3}, {"n_candidates": 5, "vertex_clearance": 0.6}):
+            a = jax.vmap(lambda d: cone_margin(poly, d, 0.6, **kw))(grid)
+            np.testing.assert_allclose(cone_margins(poly, grid, 0.6, **kw), a, rtol=0, atol=8 * eps, err_msg=f"{name} {kw}")
+
+
+def test_cone_margins_input_validation():
+    with pytest.raises(ValueError, match="deltas must have shape"):
+        cone_margins(BOX, jnp.zeros((3, 2)), 0.5)
+    with pytest.raises(ValueError, match="n_candidates"):
+        cone_margins(BOX, jnp.zeros(3), 0.5, n_candidates=0)

@@ -83,6 +83,26 @@ def test_direction_choice_reports_infeasible():
     assert bool(ch.feasible) and abs(float(ch.delta - free.delta)) >= 0.3 - 1e-9
 
 
+def test_direction_choice_evaluates_a_grid_constraint_over_its_grid():
+    """A GridConstraint's ``over`` decides the grid (the same choice as its ``at`` mapped), ``at`` the refinement."""
+    from pushvs_jax.control import GridConstraint, box_polygon, cone_margin, cone_margins
+
+    g = Gains(k_rho=0.1, k_alpha=0.65, k_phi=0.3, k_omega=2.0)
+    box = box_polygon()
+    for mu, state in ((0.6, (5.0, 0.9, 0.2)), (0.2, (3.0, -1.2, 0.5)), (0.6, (4.0, 2.5, -0.4))):
+        at = lambda d, mu=mu: cone_margin(box, d, mu)
+        over = lambda grid, mu=mu: cone_margins(box, grid, mu)
+        plain = choose_direction(g, *state, constraints=(at,))
+        fused = choose_direction(g, *state, constraints=(GridConstraint(at, over),))
+        assert bool(fused.feasible) == bool(plain.feasible)
+        np.testing.assert_allclose(fused.delta, plain.delta, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(fused.value, plain.value, rtol=1e-12)
+    # the grid comes from ``over`` alone: one that admits nothing leaves no admissible direction
+    blocked = GridConstraint(at, lambda grid: -1.0 + 0.0 * grid)
+    assert bool(choose_direction(g, 5.0, 0.9, 0.2, constraints=(at,)).feasible)
+    assert not bool(choose_direction(g, 5.0, 0.9, 0.2, constraints=(blocked,)).feasible)
+
+
 def test_direction_choice_vmaps_and_grads():
     g = Gains(k_rho=0.1, k_alpha=0.65, k_phi=0.3, k_omega=2.0)
     rho = jnp.array([3.0, 5.0, 8.0])

@@ -20,6 +20,7 @@ from .contacts import PushingPoints as PushingPoints
 from .contacts import box_direction_intervals as box_direction_intervals
 from .contacts import box_polygon as box_polygon
 from .contacts import cone_margin as cone_margin
+from .contacts import cone_margins as cone_margins
 from .contacts import edge_normals as edge_normals
 from .contacts import face_direction_intervals as face_direction_intervals
 from .contacts import offset_candidates as offset_candidates
@@ -27,6 +28,7 @@ from .contacts import pushing_points as pushing_points
 from .contacts import rear_contact as rear_contact
 from .contacts import regular_polygon as regular_polygon
 from .direction import DirectionChoice as DirectionChoice
+from .direction import GridConstraint as GridConstraint
 from .direction import choose_direction as choose_direction
 from .direction import choose_face_direction as choose_face_direction
 from .direction import face_normal_directions as face_normal_directions
@@ -58,6 +60,7 @@ __all__ = [
     "ConditionMargins",
     "DirectionChoice",
     "Gains",
+    "GridConstraint",
     "OffsetCandidates",
     "PairMargins",
     "PushingChoice",
@@ -72,6 +75,7 @@ __all__ = [
     "closed_loop",
     "condition_margins",
     "cone_margin",
+    "cone_margins",
     "contact_keeping_speeds",
     "decay_rate_gap",
     "default_gains",

@@ -55,7 +55,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._checks import concrete, scalar
-from ..geometry import box_corners, motion_frame, wrap
+from ..geometry import box_corners, direction, motion_frame, wrap
 
 __all__ = [
     "OffsetCandidates",
@@ -63,6 +63,7 @@ __all__ = [
     "box_direction_intervals",
     "box_polygon",
     "cone_margin",
+    "cone_margins",
     "edge_normals",
     "face_direction_intervals",
     "offset_candidates",
@@ -351,6 +352,77 @@ def cone_margin(polygon, delta, mu_c, w=None, width_fraction=0.5, vertex_clearan
     """
     C = _candidates(polygon, delta, mu_c, w, width_fraction, vertex_clearance, n_candidates)
     return jnp.max(jnp.where(C["clear"], C["pair"], -4.0))
+
+
+def cone_margins(polygon, deltas, mu_c, w=None, width_fraction=0.5, vertex_clearance=0.02, n_candidates: int = 33):
+    """:func:`cone_margin` at each direction of ``deltas`` (G,), the same values, in a form that fuses.
+
+    Mapping ``cone_margin`` over G directions holds all G × (1 + n_candidates) candidates' contacts,
+    normals and margins in memory at once; here the candidate offsets are visited one at a time in a
+    loop (the desired one, then the grid) with a running maximum, while the directions stay a vector.
+    Each step is then one elementwise pass over the G directions.  Every value is computed by the same
+    operations as in ``cone_margin`` (tests/test_contacts_grid.py checks equality bit for bit on a CPU).
+
+    For the direction search of eq. (22) (``choose_direction``'s ``GridConstraint``), whose 1440-point
+    grid made this constraint most of a short rollout's time on a GPU (BENCHMARKS.md, "The direction
+    search at the start").
+    """
+    polygon = _check_polygon(polygon)
+    deltas = jnp.asarray(deltas)
+    if deltas.ndim != 1:
+        raise ValueError(f"deltas must have shape (G,) (one unbatched grid of directions), got {deltas.shape}")
+    deltas = deltas.astype(polygon.dtype)
+    mu_c = scalar("mu_c", mu_c).astype(polygon.dtype)
+    width_fraction = scalar("width_fraction", width_fraction)
+    vertex_clearance = scalar("vertex_clearance", vertex_clearance)
+    if int(n_candidates) < 1:
+        raise ValueError(f"n_candidates must be >= 1, got {n_candidates}")
+    n, c = edge_normals(polygon)
+    d = direction(deltas)  # (G, 2); e = (d_y, -d_x) as motion_frame
+    dx, dy = d[:, 0], d[:, 1]
+    ex, ey = dy, -dx
+    lateral = polygon[:, 0, None] * ex + polygon[:, 1, None] * ey  # (N, G), as _dot2(polygon, e)
+    W = jnp.minimum(-jnp.min(lateral, axis=0), jnp.max(lateral, axis=0))
+    if w is None:
+        w_des = width_fraction * W
+    else:
+        w_des = jnp.clip(scalar("w", w), 0.0, W)
+    w_des = w_des.astype(polygon.dtype)
+    cos_cone = 1.0 / jnp.sqrt(1.0 + mu_c * mu_c)
+    clearance = vertex_clearance * jnp.max(jnp.linalg.norm(polygon, axis=-1))
+    nd = [n[k, 0] * dx + n[k, 1] * dy for k in range(n.shape[0])]  # as _dot2(n, d), per edge
+    ne = [n[k, 0] * ex + n[k, 1] * ey for k in range(n.shape[0])]
+
+    def rear(s):
+        # _rear_point with the direction a vector: its contact point and the inward normal's d-component.
+        best_t = jnp.full(jnp.shape(s), -jnp.inf, polygon.dtype)
+        best_nx = jnp.broadcast_to(-n[0, 0], jnp.shape(s))
+        best_ny = jnp.broadcast_to(-n[0, 1], jnp.shape(s))
+        for k in range(n.shape[0]):
+            is_rear = nd[k] < -_REAR_TOL
+            b = jnp.where(is_rear, (c[k] - s * ne[k]) / jnp.where(is_rear, nd[k], -1.0), -jnp.inf)
+            take = b > best_t
+            best_t = jnp.where(take, b, best_t)
+            best_nx = jnp.where(take, -n[k, 0], best_nx)
+            best_ny = jnp.where(take, -n[k, 1], best_ny)
+        px = s * ex + best_t * dx
+        py = s * ey + best_t * dy
+        return px, py, best_nx * dx + best_ny * dy - cos_cone
+
+    def step(k, best):
+        grid_w = W * (jnp.asarray(k - 1).astype(polygon.dtype) + 0.5) / n_candidates
+        wk = jnp.where(k == 0, w_des, grid_w)
+        pLx, pLy, mL = rear(-wk)
+        pRx, pRy, mR = rear(wk)
+        d2 = jnp.full(jnp.shape(wk), jnp.inf, polygon.dtype)
+        for px, py in ((pLx, pLy), (pRx, pRy)):
+            for v in range(polygon.shape[0]):
+                d2 = jnp.minimum(d2, (px - polygon[v, 0]) ** 2 + (py - polygon[v, 1]) ** 2)
+        clear = (jnp.sqrt(d2) >= clearance) & (wk > 0) & (wk < W)
+        return jnp.maximum(best, jnp.where(clear, jnp.minimum(mL, mR), -4.0))
+
+    start = jnp.full(deltas.shape, -jnp.inf, polygon.dtype)
+    return jax.lax.fori_loop(0, 1 + int(n_candidates), step, start)
 
 
 # --------------------------------------------------------------------------

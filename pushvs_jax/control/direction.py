@@ -25,6 +25,22 @@ from ..geometry import wrap
 from .contacts import edge_normals
 
 
+class GridConstraint(NamedTuple):
+    """A constraint margin (>= 0 admissible) with its evaluation over a whole grid of directions at once.
+
+    ``at(delta)`` gives the margin at one direction (a scalar); ``over(deltas)`` the margins at the
+    directions (G,), the same values as mapping ``at`` to float32 rounding, computed in a form that
+    fuses (e.g. ``contacts.cone_margins``).  ``choose_direction`` evaluates its grid with ``over``
+    instead of mapping ``at``; elsewhere the constraint is called as a function of delta.
+    """
+
+    at: Callable[[jax.Array], jax.Array]
+    over: Callable[[jax.Array], jax.Array]
+
+    def __call__(self, delta):
+        return self.at(delta)
+
+
 class DirectionChoice(NamedTuple):
     """delta: chosen direction (rad); feasible: any admissible delta exists;
     value: V at delta; alpha_bar, psi_bar: the state for that delta."""
@@ -49,6 +65,18 @@ def lyapunov_value(k_rho, k_phi, rho_bar, alpha_bar, phi_bar):
     return lyapunov_form(k_rho, k_phi, rho_bar, alpha_bar, wrap(phi_bar - alpha_bar))
 
 
+# Directions per pass of a GridConstraint over the grid: a batch of B rollouts holds its loop's
+# arrays (per edge, per direction) at B x _GRID_BLOCK, not B x n_grid.
+_GRID_BLOCK = 160
+
+
+def _over_grid(c: GridConstraint, grid):
+    n = grid.shape[0]
+    if n <= _GRID_BLOCK or n % _GRID_BLOCK:
+        return c.over(grid)
+    return jax.lax.map(c.over, grid.reshape(n // _GRID_BLOCK, _GRID_BLOCK)).reshape(n)
+
+
 def choose_direction(
     gains,
     rho_bar,
@@ -63,7 +91,8 @@ def choose_direction(
       gains: anything with ``k_rho`` and ``k_phi`` attributes.
       rho_bar, phi_bar: the image state (independent of delta).
       alpha0_bar: alpha_bar for delta = 0 (alpha_bar(delta) = alpha0_bar + delta).
-      constraints: functions of delta returning a margin, >= 0 when admissible.
+      constraints: functions of delta returning a margin, >= 0 when admissible (a ``GridConstraint``
+        is evaluated over the grid in one pass).
       n_grid: grid points over [-pi, pi) (static).
 
     Returns:
@@ -74,11 +103,23 @@ def choose_direction(
     dtype = jnp.result_type(rho_bar, alpha0_bar, phi_bar, jnp.float32)
     grid = jnp.linspace(-jnp.pi, jnp.pi, n_grid, endpoint=False, dtype=dtype)
 
-    def margin(delta):
+    def bounds(delta):
         alpha = wrap(alpha0_bar + delta)
         psi = wrap(phi_bar - alpha)
-        m = jnp.minimum(jnp.pi / 2 - jnp.abs(alpha), jnp.pi / 2 - jnp.abs(psi))
+        return jnp.minimum(jnp.pi / 2 - jnp.abs(alpha), jnp.pi / 2 - jnp.abs(psi))
+
+    def margin(delta):
+        m = bounds(delta)
         for c in constraints:
+            m = jnp.minimum(m, c(delta))
+        return m
+
+    mapped = [c for c in constraints if not isinstance(c, GridConstraint)]
+    whole = [c for c in constraints if isinstance(c, GridConstraint)]
+
+    def mapped_margin(delta):
+        m = bounds(delta)
+        for c in mapped:
             m = jnp.minimum(m, c(delta))
         return m
 
@@ -90,7 +131,11 @@ def choose_direction(
     # more than 2^32 elements, which one XLA GPU build was seen to compute wrongly
     # (rows past that index got garbage), and ~17 GB besides.  Mapping over the grid
     # in blocks keeps the intermediate at B x 16 x 10^3.
-    m = jax.lax.map(margin, grid, batch_size=16) if constraints else jax.vmap(margin)(grid)
+    # A GridConstraint is evaluated over the whole grid at once, in its fused form (on a GPU the
+    # mapped cone margins were most of a short rollout's time: BENCHMARKS.md).
+    m = jax.lax.map(mapped_margin, grid, batch_size=16) if mapped else jax.vmap(bounds)(grid)
+    for c in whole:
+        m = jnp.minimum(m, _over_grid(c, grid))
     v = jax.vmap(value)(grid)
     ok = m >= 0
     feasible = jnp.any(ok)

@@ -24,12 +24,14 @@ import jax.numpy as jnp
 
 from .. import paper
 from ..control import (
+    GridConstraint,
     PushingPoints,
     angular_speed_margin,
     choose_direction,
     choose_face_direction,
     choose_pushing,
     cone_margin,
+    cone_margins,
     contact_keeping_speeds,
     face_normal_directions,
     limit_curvature,
@@ -254,11 +256,13 @@ def _choose(p: RolloutParams, s0: ImageState, poly_bar, settings: LoopSettings, 
     mu_safe = jnp.tan(jnp.maximum(half_angle, 0.0))
     if settings.pushing_points == PushingRule.MARGIN:
         return _choose_margin(p, s0, poly_bar, settings, dtype, mu_safe, half_angle > 0)
-    constraints = (
-        ((lambda d: jnp.where(half_angle > 0, cone_margin(poly_bar, d, mu_safe, width_fraction=settings.offset_fraction), -1.0)),)
-        if settings.friction_cones
-        else ()
+    cones = GridConstraint(
+        at=lambda d: jnp.where(half_angle > 0, cone_margin(poly_bar, d, mu_safe, width_fraction=settings.offset_fraction), -1.0),
+        over=lambda g: jnp.where(
+            half_angle > 0, cone_margins(poly_bar, g, mu_safe, width_fraction=settings.offset_fraction), -1.0
+        ),
     )
+    constraints = (cones,) if settings.friction_cones else ()
     if settings.choose_direction and settings.direction_set == DirectionSet.FACE_NORMALS:
         choice = choose_face_direction(
             p.gains, s0.rho_bar, s0.alpha_bar, s0.phi_bar, poly_bar, constraints, settings.max_curvature
