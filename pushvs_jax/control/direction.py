@@ -37,7 +37,7 @@ class GridConstraint(NamedTuple):
     at: Callable[[jax.Array], jax.Array]
     over: Callable[[jax.Array], jax.Array]
 
-    def __call__(self, delta):
+    def __call__(self, delta: jax.Array) -> jax.Array:
         return self.at(delta)
 
 
@@ -82,7 +82,7 @@ def choose_direction(
     rho_bar,
     alpha0_bar,
     phi_bar,
-    constraints: Sequence[Callable[[jax.Array], jax.Array]] = (),
+    constraints: Sequence[Callable[[jax.Array], jax.Array] | GridConstraint] = (),
     n_grid: int = 1440,
 ) -> DirectionChoice:
     """Eq. (22): the motion direction delta minimising V subject to (21) and extra constraints.
@@ -171,7 +171,7 @@ def choose_face_direction(
     alpha0_bar,
     phi_bar,
     polygon,
-    constraints: Sequence[Callable[[jax.Array], jax.Array]] = (),
+    constraints: Sequence[Callable[[jax.Array], jax.Array] | GridConstraint] = (),
     max_curvature=0.0,
 ) -> DirectionChoice:
     """Eq. (22) over the face normals only: the motion directions along which two robots can turn the object.
@@ -198,7 +198,7 @@ def choose_face_direction(
     psi = wrap(phi_bar - alpha)
     m = jnp.minimum(jnp.pi / 2 - jnp.abs(alpha), jnp.pi / 2 - jnp.abs(psi))
     for c in constraints:
-        m = jnp.minimum(m, jax.vmap(c)(cand))
+        m = jnp.minimum(m, jax.vmap(c.at if isinstance(c, GridConstraint) else c)(cand))
     ok = m >= 0
     value = lyapunov_value(k_rho, k_phi, rho_bar, alpha, phi_bar)
     v = k_rho * rho_bar * jnp.cos(alpha)

@@ -262,7 +262,7 @@ def _choose(p: RolloutParams, s0: ImageState, poly_bar, settings: LoopSettings, 
             half_angle > 0, cone_margins(poly_bar, g, mu_safe, width_fraction=settings.offset_fraction), -1.0
         ),
     )
-    constraints = (cones,) if settings.friction_cones else ()
+    constraints: tuple[GridConstraint, ...] = (cones,) if settings.friction_cones else ()
     if settings.choose_direction and settings.direction_set == DirectionSet.FACE_NORMALS:
         choice = choose_face_direction(
             p.gains, s0.rho_bar, s0.alpha_bar, s0.phi_bar, poly_bar, constraints, settings.max_curvature
