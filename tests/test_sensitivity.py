@@ -81,8 +81,14 @@ def test_reverse_mode_camera_jacobian_matches_central_differences(tiny):
     # Not vacuous: the outcome does depend on the height, the tilt and (through the pixel noise) the focal length.
     assert np.all(np.abs(fd[1, :3]) > 1e-7), fd
     # The uncalibrated method is blind to the principal point: shifting every pixel (and the fixed-size noise
-    # with it) is absorbed by the image normalisation.  Both routes agree that the derivative is zero.
-    assert np.max(np.abs(J[:, 3:])) < 1e-10 * np.max(np.abs(J)) and np.max(np.abs(fd[:, 3:])) < 1e-10 * np.max(np.abs(fd))
+    # with it) is absorbed by the image normalisation.  Both routes agree that the derivative is zero: the
+    # gradient to 1e-10 of the others, the central difference to its rounding floor, a few hundred ulps of the
+    # measure over the step (the shifted loops round differently: by 16 ulps when compiled at XLA's lowest
+    # optimisation level, by none at its default), itself at least 10^3 below each measure's largest derivative.
+    assert np.max(np.abs(J[:, 3:])) < 1e-10 * np.max(np.abs(J))
+    floor = 256 * np.finfo(np.float64).eps * np.abs(np.asarray(m)) / STEPS[3:].min()
+    assert np.all(np.max(np.abs(fd[:, 3:]), axis=1) <= floor), (fd, floor)
+    assert np.all(floor < 1e-3 * np.max(np.abs(fd[:, :3]), axis=1)), (fd, floor)  # the floor is no blindfold
 
 
 def test_noise_free_loop_does_not_depend_on_the_camera(tiny):
