@@ -202,14 +202,20 @@ def rear_contact(polygon, delta, s):
 # --------------------------------------------------------------------------
 
 
-def _candidates(polygon, delta, mu_c, w, width_fraction, vertex_clearance, n_candidates):
+def _checked(polygon, mu_c, width_fraction, vertex_clearance, n_candidates):
+    """The candidates' arguments checked: (polygon, mu_c, width_fraction, vertex_clearance)."""
     polygon = _check_polygon(polygon)
-    delta = scalar("delta", delta).astype(polygon.dtype)
     mu_c = scalar("mu_c", mu_c).astype(polygon.dtype)
     width_fraction = scalar("width_fraction", width_fraction)
     vertex_clearance = scalar("vertex_clearance", vertex_clearance)
     if int(n_candidates) < 1:
         raise ValueError(f"n_candidates must be >= 1, got {n_candidates}")
+    return polygon, mu_c, width_fraction, vertex_clearance
+
+
+def _candidates(polygon, delta, mu_c, w, width_fraction, vertex_clearance, n_candidates):
+    polygon, mu_c, width_fraction, vertex_clearance = _checked(polygon, mu_c, width_fraction, vertex_clearance, n_candidates)
+    delta = scalar("delta", delta).astype(polygon.dtype)
     n, c = edge_normals(polygon)
     e, d = motion_frame(delta)
     lateral = _dot2(polygon, e)
@@ -361,22 +367,17 @@ def cone_margins(polygon, deltas, mu_c, w=None, width_fraction=0.5, vertex_clear
     normals and margins in memory at once; here the candidate offsets are visited one at a time in a
     loop (the desired one, then the grid) with a running maximum, while the directions stay a vector.
     Each step is then one elementwise pass over the G directions.  Every value is computed by the same
-    operations as in ``cone_margin`` (tests/test_contacts_grid.py checks equality bit for bit on a CPU).
+    operations as in ``cone_margin`` (tests/test_contacts.py checks them to an ulp or so: XLA fuses the mapped form differently).
 
     For the direction search of eq. (22) (``choose_direction``'s ``GridConstraint``), whose 1440-point
     grid made this constraint most of a short rollout's time on a GPU (BENCHMARKS.md, "The direction
     search at the start").
     """
-    polygon = _check_polygon(polygon)
+    polygon, mu_c, width_fraction, vertex_clearance = _checked(polygon, mu_c, width_fraction, vertex_clearance, n_candidates)
     deltas = jnp.asarray(deltas)
     if deltas.ndim != 1:
         raise ValueError(f"deltas must have shape (G,) (one unbatched grid of directions), got {deltas.shape}")
     deltas = deltas.astype(polygon.dtype)
-    mu_c = scalar("mu_c", mu_c).astype(polygon.dtype)
-    width_fraction = scalar("width_fraction", width_fraction)
-    vertex_clearance = scalar("vertex_clearance", vertex_clearance)
-    if int(n_candidates) < 1:
-        raise ValueError(f"n_candidates must be >= 1, got {n_candidates}")
     n, c = edge_normals(polygon)
     d = direction(deltas)  # (G, 2); e = (d_y, -d_x) as motion_frame
     dx, dy = d[:, 0], d[:, 1]
