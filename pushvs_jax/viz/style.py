@@ -113,10 +113,20 @@ def save(fig: Figure, out_dir, name: str) -> list[str]:
         return []
     os.makedirs(out_dir, exist_ok=True)
     paths = []
-    for ext in ("png", "pdf"):
-        p = os.path.join(os.fspath(out_dir), f"{name}.{ext}")
-        fig.savefig(p, dpi=PNG_DPI, facecolor="white", metadata=_metadata(ext))
-        paths.append(p)
+    # The layout (constrained, as a rule) is computed for the PNG and kept for the PDF: the positions are
+    # fractions of the figure, the same at either resolution, and the second layout was a third of the time
+    # that a many-panel map took to write.
+    engine = fig.get_layout_engine()
+    try:
+        for ext in ("png", "pdf"):
+            p = os.path.join(os.fspath(out_dir), f"{name}.{ext}")
+            fig.savefig(p, dpi=PNG_DPI, facecolor="white", metadata=_metadata(ext))
+            paths.append(p)
+            if engine is not None:
+                fig.set_layout_engine("none")
+    finally:
+        if engine is not None:
+            fig.set_layout_engine(engine)
     return paths
 
 

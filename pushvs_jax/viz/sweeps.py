@@ -237,10 +237,12 @@ def _outcome_map(ax, res, xkey, ykey, mask):
     return xs, ys, cells, codes
 
 
-def _fine(xs, ys) -> bool:
-    """A grid fine enough (more than 40 cells a side) to be drawn as an image in vector files: a PDF of the 10^6
-    map's class maps held 26 MB of cell polygons."""
-    return max(len(xs), len(ys)) > 40
+def _fine(xs, ys, split: int = 1) -> bool:
+    """A grid fine enough to be drawn as an image in vector files: more than 40 cells a side, or, with each cell
+    split into ``split`` columns (a class map's), more than 6,400 quadrilaterals.  A PDF of the 10^6 map's class
+    maps held 26 MB of cell polygons; one of the shape sweep's (12 maps of 25 x 20 cells, 24 columns a cell) held
+    12 MB and took most of ``pushvs plot``'s minute to write."""
+    return max(len(xs), len(ys)) > 40 or len(xs) * len(ys) * split > 6400
 
 
 def _cell_lines(xs, ys, width: float) -> float:
@@ -285,7 +287,13 @@ def _class_map(ax, res, cls, xkey, ykey, mask):
     cmap = ListedColormap(list(CLASS_COLOURS))
     norm = BoundaryNorm(np.arange(len(CLASS_COLOURS) + 1) - 0.5, cmap.N)
     ax.pcolormesh(
-        sub_x, ey, np.ma.masked_invalid(code.reshape(len(ys), -1)), cmap=cmap, norm=norm, linewidth=0, rasterized=_fine(xs, ys)
+        sub_x,
+        ey,
+        np.ma.masked_invalid(code.reshape(len(ys), -1)),
+        cmap=cmap,
+        norm=norm,
+        linewidth=0,
+        rasterized=_fine(xs, ys, _SUB),
     )
     if lw := _cell_lines(xs, ys, 0.6):
         ax.vlines(ex, ey[0], ey[-1], colors="white", linewidth=lw)
