@@ -164,22 +164,37 @@ def _dot2(a, b):
 
 
 def _rear_point(n, c, d, e, s):
+    """Entry point (..., 2), edge index (...) and inward normal (..., 2) of the lines at offsets ``s`` (...).
+
+    ``d``, ``e`` (..., 2): the motion frame's axes, one per line (a direction each, or one for all).
+    """
     # The edges are few and their number static: a running maximum over them in elementwise
     # operations (first maximum kept, as argmax does) instead of argmax and a gather, which
     # batched over rollouts, candidates and directions make a slow reduction on a GPU.
-    nd = _dot2(n, d)
-    ne = _dot2(n, e)
-    best_t = jnp.full(jnp.shape(s), -jnp.inf, n.dtype)
-    best_i = jnp.zeros(jnp.shape(s), jnp.int32)
-    best_n = -n[0]
+    shape = jnp.broadcast_shapes(jnp.shape(s), jnp.shape(d)[:-1])
+    best_t = jnp.full(shape, -jnp.inf, n.dtype)
+    best_i = jnp.zeros(shape, jnp.int32)
+    best_n = jnp.broadcast_to(-n[0], (*shape, 2))
     for k in range(n.shape[0]):
-        rear = nd[k] < -_REAR_TOL
-        b = jnp.where(rear, (c[k] - s * ne[k]) / jnp.where(rear, nd[k], -1.0), -jnp.inf)
+        nd = n[k, 0] * d[..., 0] + n[k, 1] * d[..., 1]  # _dot2(n[k], d)
+        ne = n[k, 0] * e[..., 0] + n[k, 1] * e[..., 1]
+        rear = nd < -_REAR_TOL
+        b = jnp.where(rear, (c[k] - s * ne) / jnp.where(rear, nd, -1.0), -jnp.inf)
         take = b > best_t
         best_t = jnp.where(take, b, best_t)
         best_i = jnp.where(take, k, best_i)
-        best_n = jnp.where(take, -n[k], best_n)
-    return s * e + best_t * d, best_i, best_n
+        best_n = jnp.where(take[..., None], -n[k], best_n)
+    return jnp.asarray(s)[..., None] * e + best_t[..., None] * d, best_i, best_n
+
+
+def _nearest_vertex_sq(polygon, *points):
+    """The squared distance (...) from the nearest of ``points`` (each (..., 2)) to its nearest vertex, as a
+    running minimum (see _rear_point)."""
+    d2 = jnp.full(jnp.shape(points[0])[:-1], jnp.inf, polygon.dtype)
+    for p_ in points:
+        for k in range(polygon.shape[0]):
+            d2 = jnp.minimum(d2, (p_[..., 0] - polygon[k, 0]) ** 2 + (p_[..., 1] - polygon[k, 1]) ** 2)
+    return d2
 
 
 def rear_contact(polygon, delta, s):
@@ -235,12 +250,7 @@ def _candidates(polygon, delta, mu_c, w, width_fraction, vertex_clearance, n_can
         pts = jnp.stack([pL, pR])
         nrm = jnp.stack([nL, nR])
         mar = _dot2(nrm, d) - cos_cone
-        # The nearest vertex to either contact, as a running minimum (see _rear_point).
-        d2 = jnp.full((), jnp.inf, polygon.dtype)
-        for p_ in (pL, pR):
-            for k in range(polygon.shape[0]):
-                d2 = jnp.minimum(d2, (p_[0] - polygon[k, 0]) ** 2 + (p_[1] - polygon[k, 1]) ** 2)
-        clear = (jnp.sqrt(d2) >= clearance) & (wk > 0) & (wk < W)
+        clear = (jnp.sqrt(_nearest_vertex_sq(polygon, pL, pR)) >= clearance) & (wk > 0) & (wk < W)
         return pts, nrm, jnp.stack([iL, iR]), mar, clear
 
     pts, nrm, idx, mar, clear = jax.vmap(one)(ws)
@@ -379,10 +389,9 @@ def cone_margins(polygon, deltas, mu_c, w=None, width_fraction=0.5, vertex_clear
         raise ValueError(f"deltas must have shape (G,) (one unbatched grid of directions), got {deltas.shape}")
     deltas = deltas.astype(polygon.dtype)
     n, c = edge_normals(polygon)
-    d = direction(deltas)  # (G, 2); e = (d_y, -d_x) as motion_frame
-    dx, dy = d[:, 0], d[:, 1]
-    ex, ey = dy, -dx
-    lateral = polygon[:, 0, None] * ex + polygon[:, 1, None] * ey  # (N, G), as _dot2(polygon, e)
+    d = direction(deltas)  # (G, 2)
+    e = jnp.stack([d[:, 1], -d[:, 0]], axis=-1)  # as motion_frame
+    lateral = polygon[:, 0, None] * e[:, 0] + polygon[:, 1, None] * e[:, 1]  # (N, G), as _dot2(polygon, e)
     W = jnp.minimum(-jnp.min(lateral, axis=0), jnp.max(lateral, axis=0))
     if w is None:
         w_des = width_fraction * W
@@ -391,36 +400,15 @@ def cone_margins(polygon, deltas, mu_c, w=None, width_fraction=0.5, vertex_clear
     w_des = w_des.astype(polygon.dtype)
     cos_cone = 1.0 / jnp.sqrt(1.0 + mu_c * mu_c)
     clearance = vertex_clearance * jnp.max(jnp.linalg.norm(polygon, axis=-1))
-    nd = [n[k, 0] * dx + n[k, 1] * dy for k in range(n.shape[0])]  # as _dot2(n, d), per edge
-    ne = [n[k, 0] * ex + n[k, 1] * ey for k in range(n.shape[0])]
-
-    def rear(s):
-        # _rear_point with the direction a vector: its contact point and the inward normal's d-component.
-        best_t = jnp.full(jnp.shape(s), -jnp.inf, polygon.dtype)
-        best_nx = jnp.broadcast_to(-n[0, 0], jnp.shape(s))
-        best_ny = jnp.broadcast_to(-n[0, 1], jnp.shape(s))
-        for k in range(n.shape[0]):
-            is_rear = nd[k] < -_REAR_TOL
-            b = jnp.where(is_rear, (c[k] - s * ne[k]) / jnp.where(is_rear, nd[k], -1.0), -jnp.inf)
-            take = b > best_t
-            best_t = jnp.where(take, b, best_t)
-            best_nx = jnp.where(take, -n[k, 0], best_nx)
-            best_ny = jnp.where(take, -n[k, 1], best_ny)
-        px = s * ex + best_t * dx
-        py = s * ey + best_t * dy
-        return px, py, best_nx * dx + best_ny * dy - cos_cone
 
     def step(k, best):
         grid_w = W * (jnp.asarray(k - 1).astype(polygon.dtype) + 0.5) / n_candidates
         wk = jnp.where(k == 0, w_des, grid_w)
-        pLx, pLy, mL = rear(-wk)
-        pRx, pRy, mR = rear(wk)
-        d2 = jnp.full(jnp.shape(wk), jnp.inf, polygon.dtype)
-        for px, py in ((pLx, pLy), (pRx, pRy)):
-            for v in range(polygon.shape[0]):
-                d2 = jnp.minimum(d2, (px - polygon[v, 0]) ** 2 + (py - polygon[v, 1]) ** 2)
-        clear = (jnp.sqrt(d2) >= clearance) & (wk > 0) & (wk < W)
-        return jnp.maximum(best, jnp.where(clear, jnp.minimum(mL, mR), -4.0))
+        pL, _, nL = _rear_point(n, c, d, e, -wk)
+        pR, _, nR = _rear_point(n, c, d, e, wk)
+        pair = jnp.minimum(_dot2(nL, d) - cos_cone, _dot2(nR, d) - cos_cone)
+        clear = (jnp.sqrt(_nearest_vertex_sq(polygon, pL, pR)) >= clearance) & (wk > 0) & (wk < W)
+        return jnp.maximum(best, jnp.where(clear, pair, -4.0))
 
     start = jnp.full(deltas.shape, -jnp.inf, polygon.dtype)
     return jax.lax.fori_loop(0, 1 + int(n_candidates), step, start)

@@ -108,20 +108,14 @@ def choose_direction(
         psi = wrap(phi_bar - alpha)
         return jnp.minimum(jnp.pi / 2 - jnp.abs(alpha), jnp.pi / 2 - jnp.abs(psi))
 
-    def margin(delta):
+    def margin(delta, among=constraints):
         m = bounds(delta)
-        for c in constraints:
+        for c in among:
             m = jnp.minimum(m, c(delta))
         return m
 
     mapped = [c for c in constraints if not isinstance(c, GridConstraint)]
     whole = [c for c in constraints if isinstance(c, GridConstraint)]
-
-    def mapped_margin(delta):
-        m = bounds(delta)
-        for c in mapped:
-            m = jnp.minimum(m, c(delta))
-        return m
 
     def value(delta):
         return lyapunov_value(k_rho, k_phi, rho_bar, wrap(alpha0_bar + delta), phi_bar)
@@ -133,7 +127,7 @@ def choose_direction(
     # in blocks keeps the intermediate at B x 16 x 10^3.
     # A GridConstraint is evaluated over the whole grid at once, in its fused form (on a GPU the
     # mapped cone margins were most of a short rollout's time: BENCHMARKS.md).
-    m = jax.lax.map(mapped_margin, grid, batch_size=16) if mapped else jax.vmap(bounds)(grid)
+    m = jax.lax.map(lambda delta: margin(delta, mapped), grid, batch_size=16) if mapped else jax.vmap(bounds)(grid)
     for c in whole:
         m = jnp.minimum(m, _over_grid(c, grid))
     v = jax.vmap(value)(grid)

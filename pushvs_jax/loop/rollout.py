@@ -256,12 +256,11 @@ def _choose(p: RolloutParams, s0: ImageState, poly_bar, settings: LoopSettings, 
     mu_safe = jnp.tan(jnp.maximum(half_angle, 0.0))
     if settings.pushing_points == PushingRule.MARGIN:
         return _choose_margin(p, s0, poly_bar, settings, dtype, mu_safe, half_angle > 0)
-    cones = GridConstraint(
-        at=lambda d: jnp.where(half_angle > 0, cone_margin(poly_bar, d, mu_safe, width_fraction=settings.offset_fraction), -1.0),
-        over=lambda g: jnp.where(
-            half_angle > 0, cone_margins(poly_bar, g, mu_safe, width_fraction=settings.offset_fraction), -1.0
-        ),
-    )
+
+    def gated(margin_fn):  # no direction at all where the cone is narrower than the safety angle
+        return lambda d: jnp.where(half_angle > 0, margin_fn(poly_bar, d, mu_safe, width_fraction=settings.offset_fraction), -1.0)
+
+    cones = GridConstraint(at=gated(cone_margin), over=gated(cone_margins))
     constraints: tuple[GridConstraint, ...] = (cones,) if settings.friction_cones else ()
     if settings.choose_direction and settings.direction_set == DirectionSet.FACE_NORMALS:
         choice = choose_face_direction(
