@@ -6,11 +6,16 @@ drawn at random from ``--seed``.  Prints the wall time of ``plot_results`` (redu
 PDF, tables).  Run it at two commits to compare them:
 
     python benchmarks/plot_time.py --thetas 100 --out /tmp/plots
+    python benchmarks/plot_time.py --thetas 100 --out /tmp/plots --profile 25   # and where the time goes
+
+``--profile N`` runs ``plot_results`` under cProfile and prints its N most expensive calls by cumulative time.
 """
 
 from __future__ import annotations
 
 import argparse
+import cProfile
+import pstats
 import time
 from pathlib import Path
 
@@ -50,11 +55,19 @@ def main() -> None:
     ap.add_argument("--thetas", type=int, default=100, help="headings of the grid (100: 10^6 rollouts)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", required=True, help="directory for the figures")
+    ap.add_argument("--profile", type=int, default=0, metavar="N", help="print the N most expensive calls (cProfile)")
     args = ap.parse_args()
     res, cfg = synthetic(args.thetas, args.seed)
+    prof = cProfile.Profile() if args.profile else None
     t0 = time.perf_counter()
+    if prof is not None:
+        prof.enable()
     plot_results({None: res}, cfg, args.out, log=lambda *_: None)
-    print(f"{len(res['case'])} rollouts: plot_results {time.perf_counter() - t0:.1f} s")
+    if prof is not None:
+        prof.disable()
+    print(f"{len(res['case'])} rollouts: plot_results {time.perf_counter() - t0:.1f} s" + (" (under cProfile)" if prof else ""))
+    if prof is not None:
+        pstats.Stats(prof).sort_stats("cumulative").print_stats(args.profile)
 
 
 if __name__ == "__main__":
