@@ -180,20 +180,25 @@ def test_a_batch_of_1000_compiles_once():
                    gains=p.gains._replace(k_rho=jnp.asarray(rng.uniform(0.05, 0.15, n), jnp.float32)))
     fn = batched_rollout(settings)
     p2 = p._replace(noise_px=jnp.full((n,), 0.3, jnp.float32))
-    traced = []  # rollouts traced (compiled), seen through jax's own compile events
+    events = []  # (call, event) of the rollout's traces and XLA compiles, seen through jax's own compile events
+    call = [0]
 
     def listener(name, _secs, fun_name=None, **_):
-        if name == "/jax/core/compile/jaxpr_trace_duration" and fun_name == "rollout":
-            traced.append(fun_name)
+        if fun_name in ("rollout", "jit(rollout)") and name.endswith(("jaxpr_trace_duration", "backend_compile_duration")):
+            events.append((call[0], name.split("/")[-1]))
 
     jax.monitoring.register_event_duration_secs_listener(listener)
     try:
         s1, _, _ = fn(p)
+        call[0] = 1
         s2, _, _ = fn(p2)
         jax.block_until_ready((s1, s2))
     finally:
         jax.monitoring.unregister_event_duration_listener(listener)
-    assert len(traced) == 1
+    # One XLA compile for both batches; the second batch (other values, same shapes) neither traces nor compiles.
+    # (The rollout is traced as an inner jit under the batch's: batched_rollout.)
+    assert [e for e in events if e[1] == "backend_compile_duration"] == [(0, "backend_compile_duration")]
+    assert events and all(c == 0 for c, _ in events)
     assert s1.failure.shape == (n,)
 
 

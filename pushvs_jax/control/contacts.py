@@ -56,6 +56,7 @@ import numpy as np
 
 from .._checks import concrete, scalar
 from ..geometry import box_corners, direction, motion_frame, wrap
+from ..vision.kernels import traced_once
 
 __all__ = [
     "OffsetCandidates",
@@ -228,6 +229,7 @@ def _checked(polygon, mu_c, width_fraction, vertex_clearance, n_candidates):
     return polygon, mu_c, width_fraction, vertex_clearance
 
 
+@traced_once
 def _candidates(polygon, delta, mu_c, w, width_fraction, vertex_clearance, n_candidates):
     polygon, mu_c, width_fraction, vertex_clearance = _checked(polygon, mu_c, width_fraction, vertex_clearance, n_candidates)
     delta = scalar("delta", delta).astype(polygon.dtype)

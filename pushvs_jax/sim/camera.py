@@ -130,6 +130,30 @@ def _check_concrete_intrinsics(**values):
     return None
 
 
+@jax.jit
+def _look_at_pose(eye, target, up):
+    """``look_at``'s R and t: one compiled call (op by op, a camera built outside a trace compiled two dozen
+    small programs: a second of every command's start on a CPU)."""
+    dtype = eye.dtype
+    f = target - eye
+    f = f / jnp.linalg.norm(f)
+    # Select a safe up before any normalisation so that neither the value nor
+    # the gradient of the unused branch can be NaN.
+    degenerate = jnp.linalg.norm(jnp.cross(f, up)) <= PARALLEL_TOL * jnp.linalg.norm(up)
+    alt_up = jnp.where(
+        jnp.abs(f[1]) < 0.5,
+        jnp.array([0.0, 1.0, 0.0], dtype),
+        jnp.array([0.0, 0.0, 1.0], dtype),
+    )
+    up = jnp.where(degenerate, alt_up, up)
+    right = jnp.cross(f, up)
+    right = right / jnp.linalg.norm(right)
+    down = jnp.cross(f, right)
+    R = jnp.stack([right, down, f])
+    t = -jnp.matmul(R, eye, precision=_HIGHEST)
+    return R, t
+
+
 def look_at(
     eye,
     target,
@@ -195,23 +219,7 @@ def look_at(
     width = jnp.asarray(width, dtype)
     height = jnp.asarray(height, dtype)
 
-    f = target - eye
-    f = f / jnp.linalg.norm(f)
-    # Select a safe up before any normalisation so that neither the value nor
-    # the gradient of the unused branch can be NaN.
-    degenerate = jnp.linalg.norm(jnp.cross(f, up)) <= PARALLEL_TOL * jnp.linalg.norm(up)
-    alt_up = jnp.where(
-        jnp.abs(f[1]) < 0.5,
-        jnp.array([0.0, 1.0, 0.0], dtype),
-        jnp.array([0.0, 0.0, 1.0], dtype),
-    )
-    up = jnp.where(degenerate, alt_up, up)
-    right = jnp.cross(f, up)
-    right = right / jnp.linalg.norm(right)
-    down = jnp.cross(f, right)
-    R = jnp.stack([right, down, f])
-    t = -jnp.matmul(R, eye, precision=_HIGHEST)
-
+    R, t = _look_at_pose(eye, target, up)
     if focal_px is not None:
         fx = jnp.asarray(focal_px, dtype)
     else:

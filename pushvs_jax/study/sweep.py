@@ -90,6 +90,7 @@ __all__ = [
     "run_study",
     "run_sweep",
     "stall_limit_s",
+    "write_chunk",
 ]
 
 MANIFEST = "manifest.json"
@@ -188,6 +189,25 @@ def check_chunk(path: Path, rows: range, config_hash: str, *, need_hash: bool = 
     if got is None or got.shape != (len(rows),) or not np.array_equal(got, np.arange(rows.start, rows.stop)):
         return None, (f"holds {_rows_text(got)}, not rows {rows.start}..{rows.stop - 1} (a copy of another chunk?)")
     return arrays, None
+
+
+def write_chunk(
+    chunks_dir: Path, k: int, summary: dict, rows, config_hash: str, *, wall_s: float, compile_s: float, peak_bytes: int
+) -> Path:
+    """Write chunk ``k``: its per-rollout ``summary`` arrays, its ``rows``, timings and ``config_hash``, and its checksum.
+
+    Written atomically (``write_npz_atomic``); ``check_chunk`` reads it back.  Returns the file.
+    """
+    arrays = dict(summary)
+    arrays["row"] = np.asarray(rows)
+    arrays["_wall_s"] = np.asarray(wall_s)
+    arrays["_compile_s"] = np.asarray(compile_s)
+    arrays["_peak_bytes"] = np.asarray(peak_bytes)
+    arrays["_config_hash"] = np.asarray(config_hash)
+    arrays["_sha256"] = np.asarray(arrays_digest(arrays))
+    path = chunk_path(chunks_dir, k)
+    write_npz_atomic(path, arrays)
+    return path
 
 
 def check_writable(out: Path) -> None:
@@ -671,14 +691,16 @@ class _ChunkRunner:
             raise self._stalled(e, f"stall limit: {factor:g} x the expected time, at least {min_s:g} s") from None
         wall = time.perf_counter() - t0
         self.walls.append(wall)
-        arrays = {f: np.asarray(getattr(summary, f))[valid] for f in summary._fields}
-        arrays["row"] = rows[valid]
-        arrays["_wall_s"] = np.asarray(wall)
-        arrays["_compile_s"] = np.asarray(self.compile_s if first else 0.0)
-        arrays["_peak_bytes"] = np.asarray(peak_device_bytes(self.devices))
-        arrays["_config_hash"] = np.asarray(h)
-        arrays["_sha256"] = np.asarray(arrays_digest(arrays))
-        write_npz_atomic(chunk_path(self.out / CHUNKS, k), arrays)
+        write_chunk(
+            self.out / CHUNKS,
+            k,
+            {f: np.asarray(getattr(summary, f))[valid] for f in summary._fields},
+            rows[valid],
+            h,
+            wall_s=wall,
+            compile_s=self.compile_s if first else 0.0,
+            peak_bytes=peak_device_bytes(self.devices),
+        )
         self.computed += 1
         self.left -= 1
         _log.debug("chunk %d written (%d rollouts, %.2f s)", k, int(valid.sum()), wall)

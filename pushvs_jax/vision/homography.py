@@ -32,7 +32,7 @@ import numpy as np
 
 from .._checks import check_points
 from ._linalg import cholesky_solve, homogeneous, matmul, safe_div, safe_sqrt
-from .kernels import fused
+from .kernels import fused, traced_once
 
 
 class HomographyStatus(enum.IntEnum):
@@ -200,6 +200,7 @@ def _correspondences(src, dst, weights):
     return jnp.asarray(src, dtype), jnp.asarray(dst, dtype), w
 
 
+@traced_once
 def estimate_homography(src, dst, weights=None, *, rel_tol=None, refine: int = 2, solver: str | None = None) -> HomographyResult:
     """Normalised DLT for N >= 4 correspondences, dst ~ H src (eq. 1).
 

@@ -8,15 +8,24 @@
 Both compute the same functions (to rounding).  The style is read while a function is traced: trace under
 ``with kernel_style(...)``.  The closed loop does so with ``LoopSettings.vision_kernels``, so the style is
 part of the key of every compiled rollout.
+
+``traced_once`` (here because the style is part of its key): a function that a traced program calls several
+times with the same argument shapes is traced and lowered once (``benchmarks/trace_time.py`` measures it).
 """
 
 from __future__ import annotations
 
 import contextlib
 import enum
-from collections.abc import Iterator
+import functools
+from collections.abc import Callable, Iterator
+from typing import ParamSpec, TypeVar
 
 import jax
+import numpy as np
+
+P = ParamSpec("P")
+R = TypeVar("R")
 
 
 class KernelStyle(enum.StrEnum):
@@ -59,3 +68,60 @@ def active_kernels() -> str:
 def fused() -> bool:
     """Whether the kernel style in force is "fused"."""
     return active_kernels() == "fused"
+
+
+class _Static:
+    """A static argument of ``traced_once``'s jit (a Python number, an enum, a NumPy constant ...), hashed and
+    compared by value: a float by its bits, an array by its dtype, shape and bytes."""
+
+    def __init__(self, value) -> None:
+        self.value = value
+        if isinstance(value, np.ndarray | np.generic):
+            a = np.asarray(value)
+            self._key: tuple = (type(value), a.dtype.str, a.shape, a.tobytes())
+        elif isinstance(value, float):  # by its bits: -0.0 is not 0.0, and a NaN is itself
+            self._key = (float, value.hex())
+        else:
+            self._key = (type(value), value)
+
+    def __hash__(self) -> int:
+        return hash(self._key)
+
+    def __eq__(self, other) -> bool:
+        return isinstance(other, _Static) and self._key == other._key
+
+
+def traced_once(fn: Callable[P, R]) -> Callable[P, R]:
+    """``fn`` traced once per argument shapes within a traced program, however often the program calls it.
+
+    The rollout calls the same vision and contact functions at several places (the calibration views, the
+    first image, every frame; the pushing points on the estimate and on the true object), each of which JAX
+    would otherwise trace and lower anew.  Under a trace, the wrapper calls ``fn`` through a nested
+    ``jax.jit`` keyed on the kernel style in force, the arguments' shapes and dtypes and the values of the
+    arguments that are not JAX arrays (Python numbers, enums, None, NumPy constants: static, as they were):
+    later calls with the same key reuse its jaxpr and its lowered function, and XLA inlines the calls, so
+    the compiled program computes what it computed before (the closed loop's summaries are bit for bit those
+    of the program without it: docs/performance.md).  Called on concrete values (no trace) it is ``fn``
+    itself, op by op as before.
+    """
+
+    @functools.partial(jax.jit, static_argnums=(0, 1, 2))
+    def traced(style: str, tree, statics: tuple, *dynamic):
+        leaves, it = [], iter(dynamic)
+        where = dict(statics)
+        for i in range(tree.num_leaves):
+            leaves.append(where[i].value if i in where else next(it))
+        args, kwargs = jax.tree.unflatten(tree, leaves)
+        with kernel_style(style):
+            return fn(*args, **kwargs)
+
+    @functools.wraps(fn)
+    def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
+        leaves, tree = jax.tree.flatten((args, kwargs))
+        if not any(isinstance(x, jax.core.Tracer) for x in leaves):
+            return fn(*args, **kwargs)
+        statics = tuple((i, _Static(x)) for i, x in enumerate(leaves) if not isinstance(x, jax.Array))
+        dynamic = [x for x in leaves if isinstance(x, jax.Array)]
+        return traced(active_kernels(), tree, statics, *dynamic)
+
+    return wrapper

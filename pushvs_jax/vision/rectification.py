@@ -50,6 +50,7 @@ from ._linalg import (
     signed_area,
     sym3_smallest_eigvec,
 )
+from .kernels import traced_once
 
 SIN2_FLOOR_EPS = 100.0  # a frame solves for the similarity only where sin^2(theta) > this many eps
 
@@ -185,6 +186,7 @@ def _orient(H_S, H_A, target_q):
     return jnp.where(same, H_S, matmul(flip, H_S))
 
 
+@traced_once
 def rectify_frame(H_q, target_q, *, translation_tol=None, identity_tol=None) -> FrameRectification:
     """Eqs. (3)-(9) in closed form for one frame.
 

@@ -8,7 +8,6 @@ inside :func:`style` and write with :func:`save`; they pick colours from
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
@@ -19,6 +18,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Polygon
 
 from ..geometry import box_corners, centred_polygon
+from .figure_files import PNG_DPI, write_figure, write_figures
 
 __all__ = [
     "COLOURS",
@@ -31,13 +31,13 @@ __all__ = [
     "object_vertices",
     "polygon_outline",
     "save",
+    "save_all",
     "style",
     "target_patch",
 ]
 
 # One column of a two-column paper (IEEE: 3.5 in).
 COLUMN_WIDTH_IN = 3.5
-PNG_DPI = 200
 
 PAPER_RC: dict[str, Any] = {
     "font.family": "serif",
@@ -109,32 +109,13 @@ def save(fig: Figure, out_dir, name: str) -> list[str]:
     Returns:
         The written paths (PNG, then PDF); empty when ``out_dir`` is None.
     """
-    if out_dir is None:
-        return []
-    os.makedirs(out_dir, exist_ok=True)
-    paths = []
-    # The layout (constrained, as a rule) is computed for the PNG and kept for the PDF: the positions are
-    # fractions of the figure, the same at either resolution, and the second layout was a third of the time
-    # that a many-panel map took to write.
-    engine = fig.get_layout_engine()
-    try:
-        for ext in ("png", "pdf"):
-            p = os.path.join(os.fspath(out_dir), f"{name}.{ext}")
-            fig.savefig(p, dpi=PNG_DPI, facecolor="white", metadata=_metadata(ext))
-            paths.append(p)
-            if engine is not None:
-                fig.set_layout_engine("none")
-    finally:
-        if engine is not None:
-            fig.set_layout_engine(engine)
-    return paths
+    return write_figure(fig, out_dir, name)
 
 
-def _metadata(ext: str) -> dict:
-    # Reproducible PDFs (no creation date) and a neutral creator string.
-    if ext == "pdf":
-        return {"Creator": "pushvs_jax.viz", "CreationDate": None}
-    return {"Software": "pushvs_jax.viz"}
+def save_all(figs: list[tuple[Figure, str]], out_dir) -> list[str]:
+    """``save`` for every ``(figure, name)``, the large ones written side by side by worker processes
+    (``viz.figure_files.write_figures``; ``$PUSHVS_FIGURE_WORKERS=1`` writes them one by one here)."""
+    return write_figures(figs, out_dir)
 
 
 def object_vertices(size, polygon=None) -> np.ndarray:

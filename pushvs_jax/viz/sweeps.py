@@ -74,7 +74,7 @@ from .classes import (
     outcome_keys,
     rollout_classes,
 )
-from .style import COLOURS, COLUMN_WIDTH_IN, LINE_STYLES, object_vertices, polygon_outline, save, style
+from .style import COLOURS, COLUMN_WIDTH_IN, LINE_STYLES, object_vertices, polygon_outline, save_all, style
 
 __all__ = ["OUTCOME_COLOURS", "plot_results", "plot_study"]
 
@@ -540,20 +540,21 @@ def _pose_row(name, th, res, cls, idx) -> dict:
     }
 
 
+@jax.jit
+def _eq25_margins(g, k_min, k_max, rho_bar0, r_bar, eps_alpha):
+    # one compiled call: op by op, each of the bisection's 124 evaluations ran a dozen small programs
+    m = condition_margins(g, k_min, k_max, rho_bar0, r_bar, eps_alpha, plant="contacts")
+    return {"printed": m.eq25_printed, "corrected": m.eq25_corrected}
+
+
 def _eq25_radii(cfg):
     """Start distance (m) below which (25) fails, as printed and corrected (None if it never holds)."""
     g = gains_from_config(cfg, dtype=None)
     L, r_bar = condition_scales(cfg)
+    c = cfg.control
     out = {}
-    for lab, field in (("printed", "eq25_printed"), ("corrected", "eq25_corrected")):
-        f = lambda rho, field=field: float(
-            getattr(
-                condition_margins(
-                    g, cfg.control.k_min, cfg.control.k_max, rho / L, r_bar, cfg.control.eps_alpha, plant="contacts"
-                ),
-                field,
-            )
-        )
+    for lab in ("printed", "corrected"):
+        f = lambda rho, lab=lab: float(_eq25_margins(g, c.k_min, c.k_max, rho / L, r_bar, c.eps_alpha)[lab])
         lo, hi = 1e-6, 1e4
         if f(hi) <= 0:
             out[lab] = None
@@ -1170,9 +1171,7 @@ def plot_results(studies: dict, cfg, fig_dir, kind: str | None = None, log=print
     with on_host():  # the figures' few eager JAX calls (the pushing points and margins of (23)-(26), a projection)
         figs, rows, maps = _KINDS[kind](studies, cfg)
     fig_dir = Path(fig_dir)
-    paths = []
-    for fig, name in figs:
-        paths += save(fig, fig_dir, name)
+    paths = save_all(figs, fig_dir)
     rows = [{k: _json_safe(v) for k, v in r.items()} for r in rows]
     head, doc = _headline(kind, studies)
     made = f"Made by `pushvs plot {source}` from the saved results.\n\n" if source else ""

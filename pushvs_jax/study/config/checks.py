@@ -6,6 +6,7 @@ import math
 from types import SimpleNamespace
 from typing import TYPE_CHECKING, cast
 
+import jax
 import numpy as np
 
 from ...geometry import box_corners, centred_polygon
@@ -101,7 +102,7 @@ def _unseen(cfg: Config, camera, obj) -> str | None:
         return str(e)
     poses = [("the target pose", (0.0, 0.0, 0.0))] + [(f"cases[{i}].start", k.start) for i, k in enumerate(cfg.cases)]
     pts = np.array([top_face_points(obj.size, obj.features, p, obj.polygon) for _, p in poses], dtype=np.float64)
-    _, visible = project(cam, pts)
+    _, visible = jax.jit(project)(cam, pts)  # one compiled call: op by op, about 30 small programs
     visible = np.asarray(visible)
     R, t = np.asarray(cam.R, np.float64), np.asarray(cam.t, np.float64)
     z = pts @ R[2] + t[2]
