@@ -144,17 +144,26 @@ def _levels(a) -> np.ndarray:
 def _cells(res, xkey, ykey, mask=None):
     """(xs, ys, index lists): the rollouts in each (y, x) cell of a grid over two axes."""
     x, y = np.asarray(res[xkey], float), np.asarray(res[ykey], float)
-    m = np.ones(len(x), bool) if mask is None else mask
-    xs, ys = _levels(x[m]), _levels(y[m])
-    ix, iy = np.searchsorted(xs, x), np.searchsorted(ys, y)
-    # One pass over the rollouts (a grid of 10^4 cells over 10^6 rollouts): group the masked rollouts by
-    # cell, each cell's indices in increasing order as np.flatnonzero would give them.
-    inside = np.flatnonzero(m)
-    flat = iy[inside] * len(xs) + ix[inside]
+    inside = np.arange(len(x)) if mask is None else np.flatnonzero(mask)
+    x, y = x[inside], y[inside]
+    xs, ys = _levels(x), _levels(y)
+    # One pass over the masked rollouts (a grid of 10^4 cells over 10^6 rollouts): group them by cell, each
+    # cell's indices in increasing order as np.flatnonzero would give them.
+    flat = np.searchsorted(ys, y) * len(xs) + np.searchsorted(xs, x)
     order = np.argsort(flat, kind="stable")
     groups = np.split(inside[order], np.cumsum(np.bincount(flat, minlength=len(xs) * len(ys)))[:-1])
     cells = [groups[j * len(xs) : (j + 1) * len(xs)] for j in range(len(ys))]
     return xs, ys, cells
+
+
+def _level_index(levels, values) -> np.ndarray:
+    """Each value's index in the sorted ``levels`` where it is np.isclose to one (the nearest), else -1: one
+    pass over 10^6 rollouts instead of an np.isclose per level."""
+    v = np.asarray(values, float)
+    hi = np.clip(np.searchsorted(levels, v), 0, len(levels) - 1)
+    lo = np.clip(hi - 1, 0, len(levels) - 1)
+    near = np.where(np.abs(v - levels[lo]) <= np.abs(v - levels[hi]), lo, hi)
+    return np.where(np.isclose(v, levels[near]), near, -1)
 
 
 def _median_err(res, idx):
@@ -484,13 +493,14 @@ def _pose_region(studies, cfg):
                 radii_of[key] = _eq25_radii(vcfg)
             radii = radii_of[key]
             outline = polygon_outline((0, 0, 0), object_vertices(vcfg.object.size, vcfg.object.polygon))
+            level_of = _level_index(levels, res["start.theta_deg"]) if "start.theta_deg" in res else None
             for level, th in enumerate(levels):
                 if level not in column:  # a row in the table, no panel
-                    rows_tab.append(_pose_row(name, th, res, cls, np.flatnonzero(np.isclose(res["start.theta_deg"], th))))
+                    rows_tab.append(_pose_row(name, th, res, cls, np.flatnonzero(level_of == level)))
                     continue
                 c = column[level]
                 ax = axs[r, c]
-                mask = np.ones(len(res["converged"]), bool) if np.isnan(th) else np.isclose(res["start.theta_deg"], th)
+                mask = np.ones(len(res["converged"]), bool) if level_of is None else level_of == level
                 xs, ys, _, codes = _outcome_map(ax, res, "start.x", "start.y", mask)
                 seen.extend(codes.ravel())
                 ax.plot(*outline.T, color="k", lw=0.8)
