@@ -1,10 +1,13 @@
 #!/usr/bin/env bash
 # The GPU benchmark of BENCHMARKS.md, in one call on a machine with one GPU.
-# Usage: benchmarks/gpu_bench.sh OUTDIR [ideal] [mjx] [million] [baseline] [check]
+# Usage: benchmarks/gpu_bench.sh OUTDIR [ideal] [mjx] [million] [baseline] [check] [endtoend]
 #   ideal, mjx: `pushvs bench` of each plant (and its profile); million: the 10^6-rollout summary-mode sweep;
 #   baseline: the ideal-plant bench of an older copy of the package in _baseline/ (before/after);
-#   check: the 8192-row GPU consistency sweep.
-# Writes OUTDIR/{gpu.txt, ideal.txt, mjx.txt, million.txt, base.txt, check.txt, results.tgz (JSON, profiles, HLO)}.
+#   check: the 8192-row GPU consistency sweep;
+#   endtoend: the 10^6 map from the command to its figures, cold (an empty compile cache) then warm; the same
+#   command over a finished run (benchmarks/finished_run_time.py); the loop's trace / lower / compile split.
+# Writes OUTDIR/{gpu.txt, ideal.txt, mjx.txt, million.txt, base.txt, check.txt, e2e_cold.txt, e2e_warm.txt,
+#   finished_run.txt, trace.txt, results.tgz (JSON, profiles, HLO)}.
 set -u
 out=${1:?usage: benchmarks/gpu_bench.sh OUTDIR [ideal] [mjx] [million] [baseline] [check]}; shift
 root=$PWD
@@ -16,7 +19,7 @@ P="python3 -m pushvs_jax.cli"
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv > "$out/gpu.txt" 2>&1
 python3 -c "import jax, jaxlib, mujoco; print('jax', jax.__version__, 'jaxlib', jaxlib.__version__, 'mujoco', mujoco.__version__, jax.devices())" >> "$out/gpu.txt" 2>&1
 nproc >> "$out/gpu.txt"
-pack() { (cd "$w" && find . \( -name '*.xplane.pb' -o -name '*.trace.json.gz' -o -size +12M \) -delete; tar czf "$out/results.tgz" --exclude='./million' .); }
+pack() { (cd "$w" && find . \( -name '*.xplane.pb' -o -name '*.trace.json.gz' -o -size +12M \) -delete; tar czf "$out/results.tgz" --exclude='./million' --exclude='./e2e' --exclude='./xla_cache' .); }
 for part in $parts; do
   case $part in
     ideal)
@@ -32,6 +35,17 @@ for part in $parts; do
     baseline)
       (cd "$root/_baseline" && $P bench --backend ideal --sizes ${BASE_SIZES:-16384 65536} --horizon-s 90 \
         --repeats 1 --out "$w/base_ideal.json" > "$out/base.txt" 2>&1) ;;
+    endtoend)
+      cache=$w/xla_cache; rm -rf "$cache"
+      for pass in cold warm; do
+        TIMEFORMAT="$pass: %R s from the command to the figures"
+        { time $P run sweeps/million.toml --full --out "$w/e2e" --no-progress --restart --compile-cache "$cache"; } \
+          > "$out/e2e_$pass.txt" 2>&1
+      done
+      rm -rf "$w/e2e/figures"
+      python3 benchmarks/finished_run_time.py --out "$w/frt" --repeats 3 > "$out/finished_run.txt" 2>&1
+      rm -rf "$w/frt"
+      python3 benchmarks/trace_time.py --config sweeps/million.toml --repeats 2 --calls > "$out/trace.txt" 2>&1 ;;
     check)
       $P run benchmarks/gpucheck.toml --out "$w/gpucheck" --no-plots --no-progress > "$out/check.txt" 2>&1
       python3 - "$w/gpucheck" >> "$out/check.txt" 2>&1 <<'PY'
