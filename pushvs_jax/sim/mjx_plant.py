@@ -52,6 +52,7 @@ import numpy as np
 
 from ..control.contacts import edge_normals
 from ..geometry import centred_polygon, direction, motion_frame, polygon_problem, rot2
+from ..vision.kernels import traced_once
 
 
 def _import_mjx():
@@ -100,6 +101,7 @@ __all__ = [
     "is_finite",
     "limits",
     "load_model",
+    "mjx_step",
     "mu_floor",
     "object_pose",
     "physics_step",
@@ -549,9 +551,24 @@ def prism_faces(shape: Prism, body):
     return n[edge], edge
 
 
+@traced_once
+def _forward(model: mjx.Model, data: mjx.Data) -> mjx.Data:
+    """``mjx.forward``, traced once in a rollout however often it runs there (``vision.kernels.traced_once``):
+    the start's ``data_at`` and every substep's ``mjx_step`` share it."""
+    return mjx.forward(model, data)
+
+
+def mjx_step(model: mjx.Model, data: mjx.Data) -> mjx.Data:
+    """``mjx.step``: for the scene's Euler integrator its two parts, ``mjx.forward`` (``_forward``) then
+    ``mjx.euler``, as ``mjx.step`` runs them (the same values, bit for bit); any other integrator ``mjx.step``."""
+    if model.opt.integrator != mujoco.mjtIntegrator.mjINT_EULER:
+        return mjx.step(model, data)
+    return mjx.euler(model, _forward(model, data))
+
+
 def data_at(model: mjx.Model, qpos) -> mjx.Data:
     """Fresh data at qpos, at rest, after one ``mjx.forward``."""
-    return mjx.forward(model, mjx.make_data(model).replace(qpos=jnp.asarray(qpos)))
+    return _forward(model, mjx.make_data(model).replace(qpos=jnp.asarray(qpos)))
 
 
 def init_state(model: mjx.Model, object_pose, delta, r_contacts, robot_radius=None, box_size=None, gap=0.0) -> mjx.Data:
@@ -582,7 +599,7 @@ def place_robots(model: mjx.Model, data: mjx.Data, robot_xyh) -> mjx.Data:
         a, b = LAYOUT.robot_qpos[i], LAYOUT.robot_qvel[i]
         q = q.at[a : a + 3].set(jnp.asarray(robot_xyh[i], q.dtype))
         v = v.at[b : b + 3].set(0.0)
-    return mjx.forward(model, data.replace(qpos=q, qvel=v))
+    return _forward(model, data.replace(qpos=q, qvel=v))
 
 
 # ----------------------------------------------------------------------------
@@ -942,7 +959,7 @@ def physics_step(model: mjx.Model, data: mjx.Data, speed, turn, max_accel=None, 
         ctrl=_ctrl(model, data, speed, turn, max_accel),
         xfrc_applied=data.xfrc_applied.at[LAYOUT.box_body].set(floor_friction(model, data, sup)),
     )
-    return mjx.step(model, data)
+    return mjx_step(model, data)
 
 
 def step(model: mjx.Model, data: mjx.Data, speed, turn, n_substeps: int, max_accel=DEFAULT_MAX_ACCEL, sup: Support = CORNERS):
