@@ -37,6 +37,7 @@ from pushvs_jax.cli import full_sized
 from pushvs_jax.loop.settings import Summary
 from pushvs_jax.study.config import config_hash, load_config
 from pushvs_jax.study.sweep import CHUNKS, load_results, load_study, run_study, run_sweep
+from pushvs_jax.viz.sweeps import plot_study
 
 CONFIG = "sweeps/million.toml"
 
@@ -98,7 +99,7 @@ def main() -> None:
     stages = {
         "run_study (every chunk done)": lambda: run_study(cfg, full, progress=False, log=lambda *_: None),
         "load_study": lambda: load_study(full),
-        "plot_study": lambda: __import__("pushvs_jax.viz.sweeps", fromlist=["plot_study"]).plot_study(full),
+        "plot_study": lambda: plot_study(full),
     }
     for name, stage in stages.items():
         t0 = time.perf_counter()
