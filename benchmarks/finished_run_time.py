@@ -14,6 +14,7 @@
    checks, loading, the summary, the three figures and their tables).  Then the same stages in this process,
    each timed: ``run_study`` (finds every chunk done), ``load_study``, ``plot_study``.
 
+It first times ``load_config`` of the config, the first in its process (parsing and the camera check).
 Run it at two commits to compare them (``PYTHONPATH`` at the other checkout; a finished run already in
 ``DIR/full`` is kept, so a commit without ``write_chunk`` can time the same files).  The figures are written
 by worker processes where there are several large ones (``$PUSHVS_FIGURE_WORKERS``, ``viz.figure_files``).
@@ -76,6 +77,9 @@ def main() -> None:
     ap.add_argument("--profile", type=int, default=0, metavar="N", help="print the stages' N costliest calls (cProfile)")
     args = ap.parse_args()
     root = Path(args.out)
+    t0 = time.perf_counter()
+    load_config(CONFIG, [])  # the first in this process: what every command's start pays (the camera check's compiles)
+    print(f"load_config({CONFIG!r}), the first in a process: {time.perf_counter() - t0:.2f} s")
     t0 = time.perf_counter()
     seed = seed_results(root / "seed")
     print(f"seed run ({len(seed['converged'])} rollouts): {time.perf_counter() - t0:.1f} s")

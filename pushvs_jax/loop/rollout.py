@@ -944,7 +944,8 @@ def batched_rollout(settings: LoopSettings):
     """The jitted rollout over a batch of RolloutParams (leading axis on every leaf); one per settings.
 
     The rollout is traced unbatched (an inner ``jax.jit``) and the batch axis is added to its program, rather
-    than its Python traced under ``vmap``: the functions it calls several times (``vision.traced_once``) are
-    then traced once and batched once.  XLA inlines the inner call: the compiled program is the same.
+    than its Python traced under ``vmap``: the functions it calls several times
+    (``vision.kernels.traced_once``) are then traced once and batched once.  XLA inlines the inner call: the
+    compiled program is the same.
     """
     return jax.jit(jax.vmap(jax.jit(functools.partial(rollout, settings=settings))))

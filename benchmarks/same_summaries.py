@@ -1,0 +1,50 @@
+"""Do two codes give the same rollouts?  The per-rollout summaries of a config's first rows, field by field.
+
+    PYTHONPATH=OLD python benchmarks/same_summaries.py run sweeps/million.toml old.npz --set run.horizon_s=30.0
+    python benchmarks/same_summaries.py run sweeps/million.toml new.npz --set run.horizon_s=30.0
+    python benchmarks/same_summaries.py compare old.npz new.npz
+
+``run`` writes the summaries of the config's first ``--rows`` rows (one compiled batch, no trajectories);
+``compare`` prints the fields that differ (NaN equal to NaN): none means bit for bit the same.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="what", required=True)
+    run = sub.add_parser("run")
+    run.add_argument("config")
+    run.add_argument("out")
+    run.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
+    run.add_argument("--rows", type=int, default=64)
+    cmp = sub.add_parser("compare")
+    cmp.add_argument("a")
+    cmp.add_argument("b")
+    args = ap.parse_args()
+    if args.what == "compare":
+        a, b = np.load(args.a), np.load(args.b)
+        differ = [f for f in a.files if f not in b.files or not np.array_equal(a[f], b[f], equal_nan=True)]
+        print(f"{len(a['converged'])} rollouts, {len(a.files)} fields; differ: {differ or 'none'}")
+        return
+    from pushvs_jax.loop import batched_rollout
+    from pushvs_jax.study.build import params_for_rows, params_from_config, settings_from_config
+    from pushvs_jax.study.config import load_config
+    from pushvs_jax.study.sweep import design
+
+    cfg = load_config(args.config, args.set)
+    settings, base = settings_from_config(cfg, record=False), params_from_config(cfg)
+    keys, values, case = design(cfg)
+    p = params_for_rows(cfg, base, keys, values, case, np.arange(args.rows) % len(case))
+    out = batched_rollout(settings)(p)
+    np.savez(args.out, **{f: np.asarray(getattr(out.summary, f)) for f in out.summary._fields})
+    print(f"{args.out}: {args.rows} rollouts of {args.config}")
+
+
+if __name__ == "__main__":
+    main()
