@@ -4,7 +4,9 @@
 # OUTDIR/compile_cache.txt: per command, the wall time of both runs and the compile times the command reports.
 # Usage: benchmarks/compile_cache.sh OUTDIR     (the package importable from this checkout)
 #        BASELINE=DIR benchmarks/compile_cache.sh OUTDIR   (each command at DIR's package first, then at this
-#        one's, in turns, each against its own fresh cache: two codes compared in one sitting)
+#        one's, in turns, each against its own fresh cache: two codes compared in one sitting; DIR's runs use
+#        `python3 -P`, without which `-m` would import the package of the working directory instead)
+#        COMMANDS="run bench" benchmarks/compile_cache.sh OUTDIR   (only these commands)
 set -u
 out=${1:?usage: benchmarks/compile_cache.sh OUTDIR}
 w=${WORK:-/tmp/pushvs_compile_cache}
@@ -21,14 +23,14 @@ declare -A CMDS=(
   [sensitivity]="sensitivity experiments/optimize_gains.toml --set optimize.batch=2 --no-plots --out $w/sens"
 )
 codes=${BASELINE:+base}" this"
-for name in demo reproduce-paper reproduce-paper-mjx run bench optimize sensitivity; do
+for name in ${COMMANDS:-demo reproduce-paper reproduce-paper-mjx run bench optimize sensitivity}; do
   for code in $codes; do
     for pass in cold warm; do
       [ "$name" = optimize ] || [ "$name" = sensitivity ] && rm -rf "$w/opt" "$w/sens"
       t0=$(date +%s%N)
       if [ "$code" = base ]; then
         PYTHONPATH="$BASELINE${PYTHONPATH:+:$PYTHONPATH}" PUSHVS_COMPILE_CACHE="$w/cache_base" \
-          python3 -m pushvs_jax.cli ${CMDS[$name]} > "$w/$name.$code.$pass.log" 2>&1
+          python3 -P -m pushvs_jax.cli ${CMDS[$name]} > "$w/$name.$code.$pass.log" 2>&1
       else
         PUSHVS_COMPILE_CACHE="$w/cache" python3 -m pushvs_jax.cli ${CMDS[$name]} > "$w/$name.$code.$pass.log" 2>&1
       fi

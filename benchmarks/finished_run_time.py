@@ -43,10 +43,27 @@ from pushvs_jax.viz.sweeps import plot_study
 CONFIG = "sweeps/million.toml"
 
 
+def _pushvs(*args: str) -> tuple[list[str], dict[str, str]]:
+    """The ``pushvs`` command line of the package this script imported, and its environment.
+
+    ``python -m`` puts the working directory first on the module path, so a checkout there would shadow a
+    package named by ``PYTHONPATH``; ``-P`` leaves it out and ``PYTHONPATH`` names this script's package.
+    """
+    import pushvs_jax
+
+    home = str(Path(pushvs_jax.__file__).resolve().parents[1])
+    path = os.pathsep.join([home, *filter(None, [os.environ.get("PYTHONPATH")])])
+    return [sys.executable, "-P", "-m", "pushvs_jax.cli", *args], dict(os.environ, PYTHONPATH=path)
+
+
 def seed_results(out: Path):
     """The CPU-size run's results (run here when ``out`` holds no finished run)."""
-    cmd = [sys.executable, "-m", "pushvs_jax.cli", "-q", "run", CONFIG, "--out", str(out), "--no-plots", "--no-progress"]
-    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+    try:
+        return load_results(out)
+    except (FileNotFoundError, ValueError):
+        pass
+    cmd, env = _pushvs("-q", "run", CONFIG, "--out", str(out), "--no-plots", "--no-progress")
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, env=env)
     return load_results(out)
 
 
@@ -88,8 +105,8 @@ def main() -> None:
     n = finished_full_run(seed, full)
     print(f"finished run of {n} rollouts in {full}: {time.perf_counter() - t0:.1f} s")
 
-    cmd = [sys.executable, "-m", "pushvs_jax.cli", "-q", "run", CONFIG, "--full", "--out", str(full), "--no-progress"]
-    env = dict(os.environ, PUSHVS_COMPILE_CACHE="off")
+    cmd, env = _pushvs("-q", "run", CONFIG, "--full", "--out", str(full), "--no-progress")
+    env["PUSHVS_COMPILE_CACHE"] = "off"
     walls = []
     for _ in range(args.repeats):
         t0 = time.perf_counter()

@@ -147,6 +147,11 @@ def cholesky_solve(A, b, jitter=0.0):
     x = [None] * n
     for i in reversed(range(n)):
         x[i] = (y[i] - sum(L[k][i] * x[k] for k in range(i + 1, n))) / L[i][i]
+    if fused():
+        # The solution's and the pivots' entries as one kernel's outputs: without the barrier XLA fuses the
+        # stack below into its consumers and recomputes the whole factorisation for each entry it reads (on
+        # a GPU the homography's two costliest kernels; docs/performance.md, "The homography's factorisation").
+        x, piv = jax.lax.optimization_barrier((x, piv))
     return jnp.stack(x), jnp.stack(piv)
 
 
