@@ -26,15 +26,46 @@ run.  ``--compile-cache DIR`` turns it on for a CPU all the same; it works
 Only programs that took at least ``MIN_COMPILE_S`` to compile are written:
 the small helper computations are faster to compile than to load.  Deleting
 the directory is always safe: it only costs the next run its compiles.
+
+The traced programs too (``compile_kept``): XLA's cache skips XLA's work, but a
+warm run still traced and lowered its rollout in Python, most of a warm
+compile (5-7 s of a 10 s warm compile of the 10^6 map on a GPU host).  Beside
+the executables, in ``DIR/programs``, the command keeps the rollout's program
+as JAX exported it (``jax.export``, StableHLO), under a key of everything it
+was traced from: the package's files (its source, the scene), the versions of JAX, jaxlib,
+MuJoCo and NumPy, every JAX option, the devices, the loop's settings and the
+inputs' structure, shapes, dtypes and shardings (``program_key``).  A warm run
+loads it and skips the tracing; any change to one of those is another key,
+traced anew.  A kept program that cannot be read is traced again (a warning
+says so).  It is kept only while the compile cache is on.
 """
 
 from __future__ import annotations
 
+import functools
+import hashlib
 import logging
 import os
+import tempfile
+from collections.abc import Callable, Sequence
+from importlib import metadata
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-__all__ = ["ENV_VAR", "MIN_COMPILE_S", "OFF", "configure_compile_cache", "default_cache_dir"]
+if TYPE_CHECKING:
+    import jax
+
+__all__ = [
+    "ENV_VAR",
+    "MIN_COMPILE_S",
+    "OFF",
+    "PROGRAMS",
+    "compile_kept",
+    "configure_compile_cache",
+    "default_cache_dir",
+    "program_key",
+    "programs_dir",
+]
 
 LOG = logging.getLogger(__name__)
 
@@ -88,3 +119,124 @@ def configure_compile_cache(setting: str | None = None, *, backend: str | None =
     jax.config.update("jax_persistent_cache_min_compile_time_secs", MIN_COMPILE_S)
     LOG.debug(f"compile cache: {path}")
     return path
+
+
+PROGRAMS = "programs"  # the kept traced programs, a folder of the compile cache's directory
+_KEY_PACKAGES = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy")
+
+
+def programs_dir() -> Path | None:
+    """Where the traced programs are kept: ``PROGRAMS`` in the compile cache's directory; None while it is off."""
+    import jax
+
+    cache = jax.config.values["jax_compilation_cache_dir"]
+    return Path(cache) / PROGRAMS if cache else None
+
+
+@functools.cache
+def _source_digest() -> str:
+    """sha256 of the package's files (their paths and bytes; the scene's XML too): any edit is another key."""
+    root = Path(__file__).resolve().parent
+    h = hashlib.sha256()
+    for f in sorted(f for f in root.rglob("*") if f.is_file() and "__pycache__" not in f.parts):
+        h.update(str(f.relative_to(root)).encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def _version(name: str) -> str:
+    try:
+        return metadata.version(name)
+    except metadata.PackageNotFoundError:
+        return "absent"
+
+
+def program_key(what: str, specs: Sequence) -> str:
+    """The key of a traced program: ``what`` (what the function computes beyond its inputs, e.g. the loop's
+    settings) and its inputs ``specs`` (``jax.ShapeDtypeStruct``), with the package's source, the versions,
+    JAX's options and the devices (the module docstring)."""
+    import jax
+
+    parts = [
+        what,
+        _source_digest(),
+        *(f"{n} {_version(n)}" for n in _KEY_PACKAGES),
+        repr(sorted((k, repr(v)) for k, v in jax.config.values.items())),
+        repr([(d.platform, d.device_kind) for d in jax.devices()]),
+        *(f"{s.shape} {s.dtype} {s.sharding}" for s in specs),
+    ]
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()
+
+
+@functools.cache
+def _linalg_ready() -> None:
+    """Lower (once a process) a small program of each linear-algebra call that the package and MJX make:
+    jaxlib loads LAPACK (on a CPU) while it lowers such a call, and a kept program that calls it, run in a
+    process that has lowered none, crashes the process (measured on a CPU: a segmentation fault)."""
+    import jax
+    import jax.numpy as jnp
+
+    def calls(m):
+        return jnp.linalg.eigh(m), jnp.linalg.solve(m, m), jnp.linalg.cholesky(m), jnp.linalg.svd(m), jnp.linalg.qr(m)
+
+    for dtype in (jnp.float32, jnp.float64):
+        jax.jit(calls).lower(jax.ShapeDtypeStruct((3, 3), dtype))
+
+
+def compile_kept(fn: Callable, specs: Sequence, what: str) -> jax.stages.Compiled:
+    """``jax.jit(fn)`` compiled for ``specs``, its traced program kept (``programs_dir``) and reused.
+
+    Args:
+        fn: a function of arrays returning a tuple of arrays (flat: no pytree to serialize).
+        specs: its inputs, ``jax.ShapeDtypeStruct`` with their shardings.
+        what: what ``fn`` computes beyond its inputs (part of the key: ``program_key``).
+
+    Returns:
+        The compiled program, called with arrays of ``specs``' shapes; the same values as
+        ``jax.jit(fn).lower(*specs).compile()`` (the same StableHLO).  With the compile cache off, that.
+    """
+    import jax
+
+    folder = programs_dir()
+    if folder is None:
+        return jax.jit(fn).lower(*specs).compile()
+    path = folder / f"{program_key(what, specs)}.jaxexport"
+    if path.exists():
+        try:
+            compiled = _compile_exported(jax.export.deserialize(bytearray(path.read_bytes())), specs)
+            LOG.debug(f"traced program: {path} (kept)")
+            return compiled
+        except Exception as e:  # a damaged or foreign file only costs the tracing
+            LOG.warning(f"warning: kept program {path} cannot be used ({type(e).__name__}: {e}); tracing anew")
+    try:
+        exported = jax.export.export(jax.jit(fn))(*specs)
+        compiled = _compile_exported(exported, specs)
+    except Exception as e:  # a program JAX cannot export (or call once exported): compiled as before
+        LOG.warning(f"warning: the traced program cannot be kept ({type(e).__name__}: {e}); compiling it as traced")
+        return jax.jit(fn).lower(*specs).compile()  # an error of the program itself is raised here again
+    _keep(exported, path)
+    return compiled
+
+
+def _compile_exported(exported, specs):
+    import jax
+
+    _linalg_ready()
+    return jax.jit(exported.call).lower(*specs).compile()
+
+
+def _keep(exported, path: Path) -> None:
+    """Write ``exported`` to ``path`` whole or not at all (a temporary file renamed); a failure only warns."""
+    try:
+        blob = exported.serialize()
+    except Exception as e:  # e.g. no flatbuffers: the program is used, not kept
+        LOG.warning(f"warning: the traced program cannot be kept ({type(e).__name__}: {e}); the next run traces it again")
+        return
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+        with os.fdopen(fd, "wb") as f:
+            f.write(blob)
+        os.replace(tmp, path)
+    except OSError as e:
+        LOG.warning(f"warning: the traced program cannot be kept in {path.parent} ({e.strerror}); the next run traces it again")

@@ -2,11 +2,13 @@
 picks, that it is off where it should be, that a command passes its ``--compile-cache`` on, and that a
 compile really lands in the directory."""
 
+import json
 import os
 import subprocess
 import sys
 
 import jax
+import numpy as np
 import pytest
 
 from pushvs_jax import cli
@@ -99,3 +101,70 @@ def test_a_compile_lands_in_the_directory(tmp_path):
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "41.0"
     assert any(p.name.endswith("-cache") for p in tmp_path.iterdir()), sorted(os.listdir(tmp_path))
+
+
+# One process keeps a traced program, the next loads it: a solve and an eigh (LAPACK, which jaxlib loads only
+# while it lowers a call: a kept program run in a process that has lowered none crashed it), then the sweep's
+# wrapper of a rollout (study.sweep.compile_rollout, KeptRollout) with a stand-in rollout of the same output type.
+_KEPT = """
+import json, sys
+import jax, jax.numpy as jnp, numpy as np
+from pushvs_jax.compile_cache import PROGRAMS, compile_kept, configure_compile_cache
+from pushvs_jax.loop import RolloutOutput, Summary
+from pushvs_jax.study.sweep import KeptRollout, compile_rollout
+
+configure_compile_cache(sys.argv[1], backend="cpu")
+traces = []
+
+def fn(m, b):
+    traces.append("fn")
+    return jnp.linalg.solve(m, b), jnp.linalg.eigh(m)[0]
+
+m = jnp.asarray(np.eye(3) * 2.0 + 0.25, jnp.float32)[None].repeat(2, 0)
+b = jnp.ones((2, 3, 1), jnp.float32)
+specs = [jax.ShapeDtypeStruct(x.shape, x.dtype) for x in (m, b)]
+x, w = compile_kept(fn, specs, "a solve and an eigh")(m, b)
+
+@jax.jit
+def rollout(p):
+    traces.append("rollout")
+    return RolloutOutput(summary=Summary(*(p["a"] * i + p["b"][:, 0] for i in range(len(Summary._fields)))), trajectory=None, signals=None)
+
+p = {"a": jnp.arange(4.0), "b": jnp.ones((4, 2))}
+kept = compile_rollout(rollout, p, "a stand-in rollout")
+s = kept(p).summary
+try:
+    kept({"a": p["a"]})
+    wrong = "accepted"
+except ValueError as e:
+    wrong = str(e)
+if sys.argv[2] == "damage":
+    for f in (__import__("pathlib").Path(sys.argv[1]) / PROGRAMS).iterdir():
+        f.write_bytes(b"not a program")
+    compile_kept(fn, specs, "a solve and an eigh")
+print(json.dumps({"traces": traces, "x": np.asarray(x).tolist(), "w": np.asarray(w).tolist(), "kept": isinstance(kept, KeptRollout),
+                  "s": [np.asarray(v).tolist() for v in s], "wrong": wrong}))
+"""
+
+
+def test_a_kept_program_is_traced_once_and_runs_in_a_fresh_process(tmp_path):
+    """The first process traces and keeps both programs; the second traces neither and computes the same values
+    (bit for bit); a damaged kept program is traced anew, with a warning.  The kept rollout checks its inputs."""
+    env = {k: v for k, v in os.environ.items() if k != ENV_VAR}
+
+    def run(mode):
+        out = subprocess.run([sys.executable, "-c", _KEPT, str(tmp_path), mode], capture_output=True, text=True, env=env, timeout=300)
+        assert out.returncode == 0, out.stderr[-3000:]
+        return json.loads(out.stdout.strip().splitlines()[-1]), out.stderr
+
+    first, _ = run("keep")
+    assert first["traces"] == ["fn", "rollout"] and first["kept"]
+    assert len(list((tmp_path / "programs").iterdir())) == 2
+    second, err = run("damage")
+    assert second["traces"] == ["fn"], second["traces"]  # only the program damaged on purpose, traced anew
+    assert "cannot be used" in err
+    for k in ("x", "w", "s"):
+        assert second[k] == first[k], k
+    np.testing.assert_allclose(np.asarray(first["x"])[..., 0], np.full((2, 3), 1 / 2.75), rtol=1e-6)
+    assert first["s"][1] == [1.0, 2.0, 3.0, 4.0]  # Summary's second field: a * 1 + b
+    assert "structure" in first["wrong"]

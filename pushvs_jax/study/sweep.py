@@ -55,7 +55,8 @@ import jax
 import numpy as np
 from tqdm import tqdm
 
-from ..loop import batched_rollout
+from ..compile_cache import compile_kept, programs_dir
+from ..loop import RolloutOutput, Summary, batched_rollout
 from ..runtime import Stalled, call_with_limit
 from .build import params_for_rows, params_from_config, settings_from_config
 from .cluster import Group, Plan, ProcessesLost
@@ -265,9 +266,39 @@ def stall_limit_s(expected_s: float, factor: float | None = STALL_FACTOR, min_s:
     return max(min_s, factor * expected_s)
 
 
-def compile_rollout(fn, p):
-    """The compiled rollout of ``fn`` for the shapes of ``p`` (one compile per run)."""
-    return fn.lower(p).compile()
+class KeptRollout:
+    """A compiled rollout whose traced program was kept (``compile_cache.compile_kept``): called like the
+    compiled ``batched_rollout``, it gives the summaries alone (no trajectory, no signals)."""
+
+    def __init__(self, compiled, tree) -> None:
+        self.compiled, self.tree = compiled, tree
+
+    def __call__(self, p) -> RolloutOutput:
+        leaves, tree = jax.tree.flatten(p)
+        if tree != self.tree:
+            raise ValueError(f"the kept rollout takes parameters of structure {self.tree}, got {tree}")
+        return RolloutOutput(summary=Summary(*self.compiled(*leaves)), trajectory=None, signals=None)
+
+    def memory_analysis(self):
+        return self.compiled.memory_analysis()
+
+
+def compile_rollout(fn, p, key: str | None = None):
+    """The compiled rollout of ``fn`` for the shapes of ``p`` (one compile per run).
+
+    ``key``: what ``fn`` computes beyond its inputs (the repr of its ``LoopSettings``).  With a key and the
+    compile cache on, the rollout's summaries are compiled from a kept traced program (``KeptRollout``,
+    ``compile_cache.compile_kept``), which a warm run loads instead of tracing the rollout again.
+    """
+    if key is None or programs_dir() is None or jax.process_count() > 1:  # kept for one process's devices only
+        return fn.lower(p).compile()
+    leaves, tree = jax.tree.flatten(p)
+
+    def summaries(*leaves):
+        return tuple(fn(jax.tree.unflatten(tree, leaves)).summary)
+
+    specs = [jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=x.sharding) for x in leaves]
+    return KeptRollout(compile_kept(summaries, specs, f"rollout summaries of {key}; parameters {tree}"), tree)
 
 
 def run_chunk(compiled, p):
@@ -633,7 +664,8 @@ class _ChunkRunner:
         self.cfg, self.out, self.keys, self.values, self.case_idx = cfg, out, keys, values, case_idx
         self.size, self.devices, self.log, self.progress = size, devices, log, progress
         self.n = len(case_idx)
-        self.fn = batched_rollout(settings_from_config(cfg, record=False))
+        settings = settings_from_config(cfg, record=False)
+        self.fn, self.key = batched_rollout(settings), repr(settings)
         self.base = params_from_config(cfg)
         mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
         self.shard = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
@@ -658,7 +690,7 @@ class _ChunkRunner:
         t0 = time.perf_counter()
         try:
             self.compiled = call_with_limit(
-                compile_rollout, self.fn, p, limit_s=self.limits[2], what=f"compiling the rollout of {self.out}"
+                compile_rollout, self.fn, p, self.key, limit_s=self.limits[2], what=f"compiling the rollout of {self.out}"
             )
         except Stalled as e:
             raise self._stalled(e, "compile") from None
