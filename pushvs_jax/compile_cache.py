@@ -187,7 +187,8 @@ def compile_kept(fn: Callable, specs: Sequence, what: str) -> jax.stages.Compile
     """``jax.jit(fn)`` compiled for ``specs``, its traced program kept (``programs_dir``) and reused.
 
     Args:
-        fn: a function of arrays returning a tuple of arrays (flat: no pytree to serialize).
+        fn: a function of arrays returning arrays in built-in containers (tuples, lists, dicts with string
+            keys, None): what JAX's serializer writes without registering the package's types.
         specs: its inputs, ``jax.ShapeDtypeStruct`` with their shardings.
         what: what ``fn`` computes beyond its inputs (part of the key: ``program_key``).
 

@@ -105,13 +105,14 @@ def test_a_compile_lands_in_the_directory(tmp_path):
 
 # One process keeps a traced program, the next loads it: a solve and an eigh (LAPACK, which jaxlib loads only
 # while it lowers a call: a kept program run in a process that has lowered none crashed it), then the sweep's
-# wrapper of a rollout (study.sweep.compile_rollout, KeptRollout) with a stand-in rollout of the same output type.
+# wrapper of a rollout (study.sweep.compile_rollout, loop.kept.KeptRollout) with a stand-in rollout of the same output type.
 _KEPT = """
 import json, sys
 import jax, jax.numpy as jnp, numpy as np
 from pushvs_jax.compile_cache import PROGRAMS, compile_kept, configure_compile_cache
 from pushvs_jax.loop import RolloutOutput, Summary
-from pushvs_jax.study.sweep import KeptRollout, compile_rollout
+from pushvs_jax.loop.kept import KeptRollout
+from pushvs_jax.study.sweep import compile_rollout
 
 configure_compile_cache(sys.argv[1], backend="cpu")
 traces = []

@@ -26,6 +26,7 @@ from ..control import condition_margins, pushing_points
 from ..failures import FAILURE_NAMES, OUTCOME_NAMES, PHASE_NAMES, code_names
 from ..geometry import box_corners, centred_polygon, polygon_area_centroid
 from ..loop import batched_rollout
+from ..loop.kept import compile_batched
 from ..runtime import on_host
 from ..sim.plant import get_plant
 from ..vision import VisionStatus
@@ -132,7 +133,7 @@ def run_cases(cfg: Config, record: bool = True):
     params = params_from_config(cfg)
     fn = batched_rollout(settings)
     t0 = time.perf_counter()
-    compiled = fn.lower(params).compile()
+    compiled = compile_batched(fn, params, repr(settings))  # from the kept traced program of an earlier run
     t1 = time.perf_counter()
     summary, traj, _ = compiled(params)
     jax.block_until_ready(summary)

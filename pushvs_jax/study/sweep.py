@@ -55,8 +55,8 @@ import jax
 import numpy as np
 from tqdm import tqdm
 
-from ..compile_cache import compile_kept, programs_dir
-from ..loop import RolloutOutput, Summary, batched_rollout
+from ..loop import batched_rollout
+from ..loop.kept import compile_batched
 from ..runtime import Stalled, call_with_limit
 from .build import params_for_rows, params_from_config, settings_from_config
 from .cluster import Group, Plan, ProcessesLost
@@ -266,39 +266,14 @@ def stall_limit_s(expected_s: float, factor: float | None = STALL_FACTOR, min_s:
     return max(min_s, factor * expected_s)
 
 
-class KeptRollout:
-    """A compiled rollout whose traced program was kept (``compile_cache.compile_kept``): called like the
-    compiled ``batched_rollout``, it gives the summaries alone (no trajectory, no signals)."""
-
-    def __init__(self, compiled, tree) -> None:
-        self.compiled, self.tree = compiled, tree
-
-    def __call__(self, p) -> RolloutOutput:
-        leaves, tree = jax.tree.flatten(p)
-        if tree != self.tree:
-            raise ValueError(f"the kept rollout takes parameters of structure {self.tree}, got {tree}")
-        return RolloutOutput(summary=Summary(*self.compiled(*leaves)), trajectory=None, signals=None)
-
-    def memory_analysis(self):
-        return self.compiled.memory_analysis()
-
-
 def compile_rollout(fn, p, key: str | None = None):
     """The compiled rollout of ``fn`` for the shapes of ``p`` (one compile per run).
 
     ``key``: what ``fn`` computes beyond its inputs (the repr of its ``LoopSettings``).  With a key and the
-    compile cache on, the rollout's summaries are compiled from a kept traced program (``KeptRollout``,
-    ``compile_cache.compile_kept``), which a warm run loads instead of tracing the rollout again.
+    compile cache on, it is compiled from a kept traced program (``loop.kept.compile_batched``), which a warm
+    run loads instead of tracing the rollout again.
     """
-    if key is None or programs_dir() is None or jax.process_count() > 1:  # kept for one process's devices only
-        return fn.lower(p).compile()
-    leaves, tree = jax.tree.flatten(p)
-
-    def summaries(*leaves):
-        return tuple(fn(jax.tree.unflatten(tree, leaves)).summary)
-
-    specs = [jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=x.sharding) for x in leaves]
-    return KeptRollout(compile_kept(summaries, specs, f"rollout summaries of {key}; parameters {tree}"), tree)
+    return compile_batched(fn, p, key)
 
 
 def run_chunk(compiled, p):
