@@ -122,7 +122,7 @@ def configure_compile_cache(setting: str | None = None, *, backend: str | None =
 
 
 PROGRAMS = "programs"  # the kept traced programs, a folder of the compile cache's directory
-_KEY_PACKAGES = ("jax", "jaxlib", "mujoco", "mujoco-mjx", "numpy")
+_KEY_PACKAGES = ("jax", "jaxlib", "mujoco", "mujoco-core", "mujoco-mjx", "numpy")
 
 
 def programs_dir() -> Path | None:
