@@ -60,7 +60,9 @@ __all__ = [
     "MIN_COMPILE_S",
     "OFF",
     "PROGRAMS",
+    "KeptCall",
     "compile_kept",
+    "compile_kept_call",
     "configure_compile_cache",
     "default_cache_dir",
     "program_key",
@@ -241,3 +243,45 @@ def _keep(exported, path: Path) -> None:
         os.replace(tmp, path)
     except OSError as e:
         LOG.warning(f"warning: the traced program cannot be kept in {path.parent} ({e.strerror}); the next run traces it again")
+
+
+class KeptCall:
+    """A program compiled by ``compile_kept_call``: called with arguments of the structure, shapes and dtypes it
+    was compiled for, it returns what the function returned (its built-in containers of arrays)."""
+
+    def __init__(self, compiled, tree) -> None:
+        self.compiled, self.tree = compiled, tree
+
+    def __call__(self, *args):
+        import jax
+
+        leaves, tree = jax.tree.flatten(args)
+        if tree != self.tree:
+            raise ValueError(f"the kept program takes arguments of structure {self.tree}, got {tree}")
+        return self.compiled(*leaves)
+
+    def memory_analysis(self):
+        return self.compiled.memory_analysis()
+
+
+def compile_kept_call(fn: Callable, args: tuple, what: str):
+    """``jax.jit(fn).lower(*args).compile()``, from a kept traced program where it can be (``compile_kept``).
+
+    ``args`` may be any pytrees of arrays (the package's NamedTuples included); ``fn`` must return arrays in
+    built-in containers.  ``what``: what ``fn`` computes beyond its arguments (part of the key).  Without the
+    compile cache, across several processes, or with an argument that is not an array (a Python number's
+    type is JAX's to choose), the program is traced as usual.
+    """
+    import jax
+    import numpy as np
+
+    leaves, tree = jax.tree.flatten(args)
+    typed = all(isinstance(x, jax.Array | np.ndarray) for x in leaves)
+    if programs_dir() is None or jax.process_count() > 1 or not typed:
+        return jax.jit(fn).lower(*args).compile()
+
+    def flat(*leaves):
+        return fn(*jax.tree.unflatten(tree, leaves))
+
+    specs = [jax.ShapeDtypeStruct(x.shape, x.dtype, sharding=getattr(x, "sharding", None)) for x in leaves]
+    return KeptCall(compile_kept(flat, specs, f"{what}; arguments {tree}"), tree)

@@ -105,11 +105,13 @@ def test_a_compile_lands_in_the_directory(tmp_path):
 
 # One process keeps a traced program, the next loads it: a solve and an eigh (LAPACK, which jaxlib loads only
 # while it lowers a call: a kept program run in a process that has lowered none crashed it), then the sweep's
-# wrapper of a rollout (study.sweep.compile_rollout, loop.kept.KeptRollout) with a stand-in rollout of the same output type.
+# wrapper of a rollout (study.sweep.compile_rollout, loop.kept.KeptRollout) with a stand-in rollout of the same output type,
+# and compile_kept_call's (optimize's and sensitivity's) with a NamedTuple argument.
 _KEPT = """
 import json, sys
+from typing import NamedTuple
 import jax, jax.numpy as jnp, numpy as np
-from pushvs_jax.compile_cache import PROGRAMS, compile_kept, configure_compile_cache
+from pushvs_jax.compile_cache import PROGRAMS, compile_kept, compile_kept_call, configure_compile_cache
 from pushvs_jax.loop import RolloutOutput, Summary
 from pushvs_jax.loop.kept import KeptRollout
 from pushvs_jax.study.sweep import compile_rollout
@@ -134,6 +136,18 @@ def rollout(p):
 p = {"a": jnp.arange(4.0), "b": jnp.ones((4, 2))}
 kept = compile_rollout(rollout, p, "a stand-in rollout")
 s = kept(p).summary
+
+class Pair(NamedTuple):
+    a: jax.Array
+    b: jax.Array
+
+def pair_sum(pair, scale):
+    traces.append("pair")
+    return {"sum": pair.a + pair.b * scale, "scale": scale}
+
+pair = Pair(jnp.arange(3.0), jnp.ones(3))
+call = compile_kept_call(pair_sum, (pair, jnp.float32(2.0)), "a pair's sum")
+total = call(pair, jnp.float32(2.0))["sum"]
 try:
     kept({"a": p["a"]})
     wrong = "accepted"
@@ -144,7 +158,7 @@ if sys.argv[2] == "damage":
         f.write_bytes(b"not a program")
     compile_kept(fn, specs, "a solve and an eigh")
 print(json.dumps({"traces": traces, "x": np.asarray(x).tolist(), "w": np.asarray(w).tolist(), "kept": isinstance(kept, KeptRollout),
-                  "s": [np.asarray(v).tolist() for v in s], "wrong": wrong}))
+                  "s": [np.asarray(v).tolist() for v in s], "wrong": wrong, "total": np.asarray(total).tolist()}))
 """
 
 
@@ -159,13 +173,14 @@ def test_a_kept_program_is_traced_once_and_runs_in_a_fresh_process(tmp_path):
         return json.loads(out.stdout.strip().splitlines()[-1]), out.stderr
 
     first, _ = run("keep")
-    assert first["traces"] == ["fn", "rollout"] and first["kept"]
-    assert len(list((tmp_path / "programs").iterdir())) == 2
+    assert first["traces"] == ["fn", "rollout", "pair"] and first["kept"]
+    assert len(list((tmp_path / "programs").iterdir())) == 3
     second, err = run("damage")
     assert second["traces"] == ["fn"], second["traces"]  # only the program damaged on purpose, traced anew
     assert "cannot be used" in err
-    for k in ("x", "w", "s"):
+    for k in ("x", "w", "s", "total"):
         assert second[k] == first[k], k
+    assert first["total"] == [2.0, 3.0, 4.0]
     np.testing.assert_allclose(np.asarray(first["x"])[..., 0], np.full((2, 3), 1 / 2.75), rtol=1e-6)
     assert first["s"][1] == [1.0, 2.0, 3.0, 4.0]  # Summary's second field: a * 1 + b
     assert "structure" in first["wrong"]

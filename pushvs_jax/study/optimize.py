@@ -48,6 +48,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..compile_cache import compile_kept_call
 from ..control import Gains, condition_margins
 from ..failures import FAILURE_NAMES, OUTCOME_NAMES
 from ..loop import LoopSettings, RolloutParams, batched_rollout, rollout
@@ -297,7 +298,8 @@ def compiled(problem: Problem, what: str, u, params):
         return _COMPILED[key], 0.0
     fn = value_fn(problem) if what == "value" else value_and_grad_fn(problem, what)
     t0 = time.perf_counter()
-    ex = fn.lower(u, params).compile()
+    label = f"pushvs optimize {what}: config {config_hash(problem.cfg)}, rho_bar0 {problem.rho_bar0!r}, r_bar {problem.r_bar!r}"
+    ex = compile_kept_call(fn, (u, params), f"{label}, settings {problem.settings!r}")  # a warm run skips tracing
     _COMPILED[key] = ex
     return ex, time.perf_counter() - t0
 

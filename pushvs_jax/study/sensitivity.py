@@ -47,6 +47,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..compile_cache import compile_kept_call
 from ..control import Gains
 from ..loop import rollout
 from .build import camera_from_config, gains_from_config
@@ -269,7 +270,8 @@ def run_sensitivity(cfg: Config, out_dir, *, heights=None, tilts=None, plot: boo
     ckey = (cfg, route, tuple(problem.train.start.shape), str(dtype))
     t0 = time.perf_counter()
     if ckey not in _COMPILED:
-        _COMPILED[ckey] = fj.lower(jnp.asarray(placements[0], dtype), problem.train).compile()
+        what = f"pushvs sensitivity {route}: config {config_hash(cfg)}, settings {problem.settings!r}"
+        _COMPILED[ckey] = compile_kept_call(fj, (jnp.asarray(placements[0], dtype), problem.train), what)
     ex = _COMPILED[ckey]
     compile_s = time.perf_counter() - t0
     _log.info(f"compiled in {compile_s:.1f} s")
