@@ -278,7 +278,8 @@ def compile_kept_call(fn: Callable, args: tuple, what: str):
     leaves, tree = jax.tree.flatten(args)
     typed = all(isinstance(x, jax.Array | np.ndarray) for x in leaves)
     if programs_dir() is None or jax.process_count() > 1 or not typed:
-        return jax.jit(fn).lower(*args).compile()
+        jitted = fn if hasattr(fn, "lower") else jax.jit(fn)  # a jitted fn as it is: the very program of before
+        return jitted.lower(*args).compile()
 
     def flat(*leaves):
         return fn(*jax.tree.unflatten(tree, leaves))
