@@ -65,6 +65,7 @@ __all__ = [
     "compile_kept_call",
     "configure_compile_cache",
     "default_cache_dir",
+    "keepable",
     "program_key",
     "programs_dir",
 ]
@@ -264,6 +265,16 @@ class KeptCall:
         return self.compiled.memory_analysis()
 
 
+def keepable(args: tuple) -> bool:
+    """Whether a program of ``args`` is kept: the compile cache on, one process, every leaf an array (a Python
+    number's type is JAX's to choose at each trace)."""
+    import jax
+    import numpy as np
+
+    leaves = jax.tree.leaves(args)
+    return programs_dir() is not None and jax.process_count() == 1 and all(isinstance(x, jax.Array | np.ndarray) for x in leaves)
+
+
 def compile_kept_call(fn: Callable, args: tuple, what: str):
     """``jax.jit(fn).lower(*args).compile()``, from a kept traced program where it can be (``compile_kept``).
 
@@ -273,13 +284,11 @@ def compile_kept_call(fn: Callable, args: tuple, what: str):
     type is JAX's to choose), the program is traced as usual.
     """
     import jax
-    import numpy as np
 
-    leaves, tree = jax.tree.flatten(args)
-    typed = all(isinstance(x, jax.Array | np.ndarray) for x in leaves)
-    if programs_dir() is None or jax.process_count() > 1 or not typed:
+    if not keepable(args):
         jitted = fn if hasattr(fn, "lower") else jax.jit(fn)  # a jitted fn as it is: the very program of before
         return jitted.lower(*args).compile()
+    leaves, tree = jax.tree.flatten(args)
 
     def flat(*leaves):
         return fn(*jax.tree.unflatten(tree, leaves))
