@@ -184,3 +184,29 @@ def test_a_kept_program_is_traced_once_and_runs_in_a_fresh_process(tmp_path):
     np.testing.assert_allclose(np.asarray(first["x"])[..., 0], np.full((2, 3), 1 / 2.75), rtol=1e-6)
     assert first["s"][1] == [1.0, 2.0, 3.0, 4.0]  # Summary's second field: a * 1 + b
     assert "structure" in first["wrong"]
+
+
+def test_program_key_changes_with_what_the_program_is_traced_from(monkeypatch):
+    """The kept program's key: the same for the same inputs, another for another setting, shape, dtype, JAX
+    option or package file (a stale program would otherwise run without a word)."""
+    from pushvs_jax import compile_cache as cc
+
+    f32 = [jax.ShapeDtypeStruct((4, 3), np.float32)]
+    key = cc.program_key("settings A", f32)
+    assert key == cc.program_key("settings A", [jax.ShapeDtypeStruct((4, 3), np.float32)])
+    others = {
+        "setting": cc.program_key("settings B", f32),
+        "shape": cc.program_key("settings A", [jax.ShapeDtypeStruct((5, 3), np.float32)]),
+        "dtype": cc.program_key("settings A", [jax.ShapeDtypeStruct((4, 3), np.float64)]),
+        "arguments": cc.program_key("settings A", f32 * 2),
+    }
+    saved = jax.config.jax_default_matmul_precision
+    try:
+        jax.config.update("jax_default_matmul_precision", "highest")
+        others["JAX option"] = cc.program_key("settings A", f32)
+    finally:
+        jax.config.update("jax_default_matmul_precision", saved)
+    monkeypatch.setattr(cc, "_source_digest", lambda: "another package")
+    others["package files"] = cc.program_key("settings A", f32)
+    assert all(k != key for k in others.values()), [n for n, k in others.items() if k == key]
+    assert len(set(others.values())) == len(others)
