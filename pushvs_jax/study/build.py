@@ -247,8 +247,16 @@ def params_for_rows(cfg: Config, base: RolloutParams, keys, values, case_idx, ro
     Raises:
         ConfigError: a row's value breaks its field's bounds (a ``normal`` draw
             far in its tail; ``config.axes.check_drawn``), before any rollout.
+
+    Built on the host's CPU device, as ``params_from_config``: on a GPU each of its dozen eager operations
+    would be a kernel compile in every run's first chunk.  The arrays are not committed to the CPU.
     """
     check_drawn(keys, np.asarray(values)[rows], rows, SWEEP_FIELDS, SECTIONS)
+    with on_host():
+        return _rows_on_host(cfg, base, keys, values, case_idx, rows)
+
+
+def _rows_on_host(cfg: Config, base: RolloutParams, keys, values, case_idx, rows) -> RolloutParams:
     dtype = base.start.dtype
     p = jax.tree.map(lambda x: x[case_idx[rows]], base)
     n = len(rows)
