@@ -37,7 +37,8 @@ MuJoCo and NumPy, every JAX option, the devices, the loop's settings and the
 inputs' structure, shapes, dtypes and shardings (``program_key``).  A warm run
 loads it and skips the tracing; any change to one of those is another key,
 traced anew.  A kept program that cannot be read is traced again (a warning
-says so).  It is kept only while the compile cache is on.
+says so).  It is kept only while the compile cache is on, and not at all with
+``PUSHVS_KEPT_PROGRAMS=off``.
 """
 
 from __future__ import annotations
@@ -57,6 +58,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "ENV_VAR",
+    "KEPT_ENV_VAR",
     "MIN_COMPILE_S",
     "OFF",
     "PROGRAMS",
@@ -125,13 +127,17 @@ def configure_compile_cache(setting: str | None = None, *, backend: str | None =
 
 
 PROGRAMS = "programs"  # the kept traced programs, a folder of the compile cache's directory
+KEPT_ENV_VAR = "PUSHVS_KEPT_PROGRAMS"  # "off": trace every program (the compile cache stays on)
 _KEY_PACKAGES = ("jax", "jaxlib", "mujoco", "mujoco-core", "mujoco-mjx", "numpy")
 
 
 def programs_dir() -> Path | None:
-    """Where the traced programs are kept: ``PROGRAMS`` in the compile cache's directory; None while it is off."""
+    """Where the traced programs are kept: ``PROGRAMS`` in the compile cache's directory; None while it is off
+    or ``$PUSHVS_KEPT_PROGRAMS`` is ``off`` (the executables' cache alone, every program traced)."""
     import jax
 
+    if os.environ.get(KEPT_ENV_VAR, "").strip().lower() == OFF:
+        return None
     cache = jax.config.values["jax_compilation_cache_dir"]
     return Path(cache) / PROGRAMS if cache else None
 

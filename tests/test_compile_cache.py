@@ -165,7 +165,7 @@ print(json.dumps({"traces": traces, "x": np.asarray(x).tolist(), "w": np.asarray
 def test_a_kept_program_is_traced_once_and_runs_in_a_fresh_process(tmp_path):
     """The first process traces and keeps both programs; the second traces neither and computes the same values
     (bit for bit); a damaged kept program is traced anew, with a warning.  The kept rollout checks its inputs."""
-    env = {k: v for k, v in os.environ.items() if k != ENV_VAR}
+    env = {k: v for k, v in os.environ.items() if k not in (ENV_VAR, "PUSHVS_KEPT_PROGRAMS")}
 
     def run(mode):
         out = subprocess.run([sys.executable, "-c", _KEPT, str(tmp_path), mode], capture_output=True, text=True, env=env, timeout=300)
@@ -210,3 +210,14 @@ def test_program_key_changes_with_what_the_program_is_traced_from(monkeypatch):
     others["package files"] = cc.program_key("settings A", f32)
     assert all(k != key for k in others.values()), [n for n, k in others.items() if k == key]
     assert len(set(others.values())) == len(others)
+
+
+def test_kept_programs_follow_the_cache_and_their_own_switch(jax_cache_config, monkeypatch, tmp_path):
+    from pushvs_jax.compile_cache import KEPT_ENV_VAR, PROGRAMS, programs_dir
+
+    monkeypatch.delenv(KEPT_ENV_VAR, raising=False)
+    assert programs_dir() is None  # no compile cache, no kept programs
+    jax.config.update("jax_compilation_cache_dir", str(tmp_path))  # no compile follows: nothing is written
+    assert programs_dir() == tmp_path / PROGRAMS
+    monkeypatch.setenv(KEPT_ENV_VAR, "Off")
+    assert programs_dir() is None  # the executables' cache alone
