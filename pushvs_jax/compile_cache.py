@@ -68,6 +68,7 @@ __all__ = [
     "configure_compile_cache",
     "default_cache_dir",
     "keepable",
+    "kept_call",
     "program_key",
     "programs_dir",
 ]
@@ -282,18 +283,24 @@ def keepable(args: tuple) -> bool:
 
 
 def compile_kept_call(fn: Callable, args: tuple, what: str):
-    """``jax.jit(fn).lower(*args).compile()``, from a kept traced program where it can be (``compile_kept``).
+    """``jax.jit(fn).lower(*args).compile()``, from a kept traced program where it can be (``keepable``:
+    ``kept_call``); otherwise the program is traced as usual (a jitted ``fn`` lowered as it is)."""
+    import jax
+
+    if keepable(args):
+        return kept_call(fn, args, what)
+    jitted = fn if hasattr(fn, "lower") else jax.jit(fn)  # a jitted fn as it is: the very program of before
+    return jitted.lower(*args).compile()
+
+
+def kept_call(fn: Callable, args: tuple, what: str) -> KeptCall:
+    """``fn`` compiled for ``args`` from its kept traced program (``compile_kept``), for ``keepable`` args.
 
     ``args`` may be any pytrees of arrays (the package's NamedTuples included); ``fn`` must return arrays in
-    built-in containers.  ``what``: what ``fn`` computes beyond its arguments (part of the key).  Without the
-    compile cache, across several processes, or with an argument that is not an array (a Python number's
-    type is JAX's to choose), the program is traced as usual.
+    built-in containers.  ``what``: what ``fn`` computes beyond its arguments (part of the key).
     """
     import jax
 
-    if not keepable(args):
-        jitted = fn if hasattr(fn, "lower") else jax.jit(fn)  # a jitted fn as it is: the very program of before
-        return jitted.lower(*args).compile()
     leaves, tree = jax.tree.flatten(args)
 
     def flat(*leaves):

@@ -112,7 +112,7 @@ import json, sys
 from typing import NamedTuple
 import jax, jax.numpy as jnp, numpy as np
 from pushvs_jax.compile_cache import PROGRAMS, compile_kept, compile_kept_call, configure_compile_cache
-from pushvs_jax.loop import RolloutOutput, Summary
+from pushvs_jax.loop import LoopSettings, RolloutOutput, Summary
 from pushvs_jax.loop.kept import KeptRollout
 from pushvs_jax.study.sweep import compile_rollout
 
@@ -134,7 +134,7 @@ def rollout(p):
     return RolloutOutput(summary=Summary(*(p["a"] * i + p["b"][:, 0] for i in range(len(Summary._fields)))), trajectory=None, signals=None)
 
 p = {"a": jnp.arange(4.0), "b": jnp.ones((4, 2))}
-kept = compile_rollout(rollout, p, "a stand-in rollout")
+kept = compile_rollout(rollout, p, LoopSettings())  # its settings: part of the key
 s = kept(p).summary
 
 class Pair(NamedTuple):

@@ -53,14 +53,14 @@ def compiled():
 def shared_compile(compiled, monkeypatch):
     real = sweep_module.compile_rollout
 
-    def compile_once(fn, p, key=None):
+    def compile_once(fn, p, settings=None):
         # shared only where it is the same program: one function, the same input shapes (a test of another
         # config or chunk size compiles its own; sharing it regardless made such a test depend on the order)
         shapes = (fn, tuple((a.shape, a.dtype) for a in jax.tree.leaves(p)))
         if compiled.get("key") not in (None, shapes):
-            return real(fn, p, key)
+            return real(fn, p, settings)
         if "program" not in compiled:
-            compiled["program"] = real(fn, p, key)
+            compiled["program"] = real(fn, p, settings)
         compiled["key"] = shapes
         compiled["calls"] = compiled.get("calls", 0) + 1
         return compiled["program"]
@@ -74,8 +74,8 @@ def true_run(tmp_path_factory, compiled):
     mp = pytest.MonkeyPatch()
     real = sweep_module.compile_rollout
 
-    def keep(fn, p, key=None):
-        compiled["program"] = real(fn, p, key)
+    def keep(fn, p, settings=None):
+        compiled["program"] = real(fn, p, settings)
         compiled["key"] = (fn, tuple((a.shape, a.dtype) for a in jax.tree.leaves(p)))
         return compiled["program"]
 
@@ -315,7 +315,7 @@ def _cli_run(tmp_path, out, monkeypatch):
     cfg = tmp_path / "c.toml"
     cfg.write_text(SWEEP)
 
-    def no_compile(fn, p, key=None):
+    def no_compile(fn, p, settings=None):
         raise AssertionError("compiled: --out was not checked before the work")
 
     monkeypatch.setattr(sweep_module, "compile_rollout", no_compile)

@@ -1,14 +1,14 @@
 """A batched rollout compiled from its kept traced program (``compile_cache.compile_kept``).
 
-``compile_batched(fn, p, key)`` is ``fn.lower(p).compile()`` for a ``batched_rollout`` ``fn``, except that with
+``compile_batched(fn, p, settings)`` is ``fn.lower(p).compile()`` for a ``batched_rollout`` ``fn``, except that with
 the compile cache on it compiles the rollout's program as exported by an earlier run of the same code,
 settings and input shapes, instead of tracing the loop again (docs/performance.md, "Kept traced programs").
 """
 
 from __future__ import annotations
 
-from ..compile_cache import KeptCall, compile_kept_call, keepable
-from .settings import RolloutOutput, SmoothSignals, Summary, Trajectory
+from ..compile_cache import KeptCall, keepable, kept_call
+from .settings import LoopSettings, RolloutOutput, SmoothSignals, Summary, Trajectory
 
 
 class KeptRollout:
@@ -34,17 +34,15 @@ def _fields(x) -> dict | None:
     return None if x is None else x._asdict()
 
 
-def compile_batched(fn, p, key: str | None):
-    """``fn`` (a ``batched_rollout``) compiled for the shapes of ``p``: from a kept traced program (a
-    ``KeptRollout``) when ``key`` (what ``fn`` computes beyond its inputs: the repr of its ``LoopSettings``)
-    is given and ``compile_cache.keepable``; otherwise ``fn.lower(p).compile()``."""
-    if key is None or not keepable((p,)):
+def compile_batched(fn, p, settings: LoopSettings | None):
+    """``fn`` (``batched_rollout(settings)``) compiled for the shapes of ``p``: from a kept traced program (a
+    ``KeptRollout``) when ``settings`` is given (its repr is part of the key) and ``compile_cache.keepable``;
+    otherwise ``fn.lower(p).compile()``."""
+    if settings is None or not keepable((p,)):
         return fn.lower(p).compile()
 
     def outputs(p):  # built-in containers only: what JAX's serializer writes without registrations
         out = fn(p)
         return {"summary": out.summary._asdict(), "trajectory": _fields(out.trajectory), "signals": _fields(out.signals)}
 
-    call = compile_kept_call(outputs, (p,), f"batched rollout of {key}")
-    assert isinstance(call, KeptCall)  # keepable above
-    return KeptRollout(call)
+    return KeptRollout(kept_call(outputs, (p,), f"batched rollout of {settings!r}"))

@@ -133,7 +133,7 @@ def run_cases(cfg: Config, record: bool = True):
     params = params_from_config(cfg)
     fn = batched_rollout(settings)
     t0 = time.perf_counter()
-    compiled = compile_batched(fn, params, repr(settings))  # from the kept traced program of an earlier run
+    compiled = compile_batched(fn, params, settings)  # from the kept traced program of an earlier run
     t1 = time.perf_counter()
     summary, traj, _ = compiled(params)
     jax.block_until_ready(summary)

@@ -55,7 +55,7 @@ import jax
 import numpy as np
 from tqdm import tqdm
 
-from ..loop import batched_rollout
+from ..loop import LoopSettings, batched_rollout
 from ..loop.kept import compile_batched
 from ..runtime import Stalled, call_with_limit
 from .build import params_for_rows, params_from_config, settings_from_config
@@ -266,14 +266,13 @@ def stall_limit_s(expected_s: float, factor: float | None = STALL_FACTOR, min_s:
     return max(min_s, factor * expected_s)
 
 
-def compile_rollout(fn, p, key: str | None = None):
-    """The compiled rollout of ``fn`` for the shapes of ``p`` (one compile per run).
+def compile_rollout(fn, p, settings: LoopSettings | None = None):
+    """The compiled rollout ``fn`` (``batched_rollout(settings)``) for the shapes of ``p`` (one compile per run).
 
-    ``key``: what ``fn`` computes beyond its inputs (the repr of its ``LoopSettings``).  With a key and the
-    compile cache on, it is compiled from a kept traced program (``loop.kept.compile_batched``), which a warm
-    run loads instead of tracing the rollout again.
+    With ``settings`` and the compile cache on, it is compiled from a kept traced program
+    (``loop.kept.compile_batched``), which a warm run loads instead of tracing the rollout again.
     """
-    return compile_batched(fn, p, key)
+    return compile_batched(fn, p, settings)
 
 
 def run_chunk(compiled, p):
@@ -639,8 +638,8 @@ class _ChunkRunner:
         self.cfg, self.out, self.keys, self.values, self.case_idx = cfg, out, keys, values, case_idx
         self.size, self.devices, self.log, self.progress = size, devices, log, progress
         self.n = len(case_idx)
-        settings = settings_from_config(cfg, record=False)
-        self.fn, self.key = batched_rollout(settings), repr(settings)
+        self.settings = settings_from_config(cfg, record=False)
+        self.fn = batched_rollout(self.settings)
         self.base = params_from_config(cfg)
         mesh = jax.sharding.Mesh(np.asarray(devices), ("batch",))
         self.shard = jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec("batch"))
@@ -665,7 +664,7 @@ class _ChunkRunner:
         t0 = time.perf_counter()
         try:
             self.compiled = call_with_limit(
-                compile_rollout, self.fn, p, self.key, limit_s=self.limits[2], what=f"compiling the rollout of {self.out}"
+                compile_rollout, self.fn, p, self.settings, limit_s=self.limits[2], what=f"compiling the rollout of {self.out}"
             )
         except Stalled as e:
             raise self._stalled(e, "compile") from None
