@@ -45,7 +45,7 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--batch", type=int, default=65536)
     ap.add_argument("--points", type=int, default=8)
-    ap.add_argument("--style", default="auto", help="vision kernel style: auto, fused, fused-barrier or library")
+    ap.add_argument("--style", default="auto", help="vision kernel style: auto, fused, fused-dlt, fused-barrier or library")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--trace", default=None, metavar="DIR", help="also trace one call of each and list its kernels")
     ap.add_argument("--seed", type=int, default=0)

@@ -91,6 +91,59 @@ def test_homography_solvers_agree():
         estimate_homography(jnp.asarray(srcs[0]), jnp.asarray(dsts[0]), solver="svd")
 
 
+def test_four_point_closed_form_is_the_dlt_solution():
+    """Four correspondences: the closed form ("four-point", what "fused" uses for them) and the refined DLT
+    ("normal", "eigh") give the same homography (float64: to 1e-9 of a unit-norm H), the same status and, with
+    "normal", the same conditioning; every status of a degenerate set is the DLT's too.  The style "fused"
+    picks the closed form for four points and the DLT for more; "fused-dlt" the DLT always."""
+    rng = np.random.default_rng(5)
+    srcs, dsts = [], []
+    for _ in range(200):
+        H = np.eye(3)
+        H[:2, :2] += rng.normal(size=(2, 2)) * 0.3
+        H[:2, 2] = rng.uniform(-50, 50, size=2)
+        H[2, :2] = rng.uniform(-1e-3, 1e-3, size=2)
+        src = rng.uniform(0, 640, size=(4, 2))
+        ph = np.c_[src, np.ones(4)] @ H.T
+        srcs.append(src), dsts.append(ph[:, :2] / ph[:, 2:])
+    # degenerate sets: a repeated point, three points on a line, all on one line, a NaN
+    for bad in range(4):
+        src = rng.uniform(0, 640, size=(4, 2))
+        if bad == 0:
+            src[3] = src[1]
+        elif bad == 1:
+            src[2] = 0.3 * src[0] + 0.7 * src[1]
+        elif bad == 2:
+            src[2:] = [0.3 * src[0] + 0.7 * src[1], 1.4 * src[0] - 0.4 * src[1]]
+        srcs.append(src), dsts.append(src * 1.1 + 3.0 if bad < 3 else np.full((4, 2), np.nan))
+    S, D = jnp.asarray(np.stack(srcs), jnp.float64), jnp.asarray(np.stack(dsts), jnp.float64)  # the suite runs with x64
+    out = {sv: jax.vmap(lambda s, d, sv=sv: estimate_homography(s, d, solver=sv))(S, D) for sv in ("four-point", "normal", "eigh")}
+    for sv in ("normal", "eigh"):
+        np.testing.assert_array_equal(np.asarray(out["four-point"].status), np.asarray(out[sv].status))
+    st = np.asarray(out["four-point"].status)
+    assert np.all(st[:200] == HomographyStatus.OK)
+    assert list(st[200:]) == [HomographyStatus.TOO_FEW_POINTS, HomographyStatus.ILL_CONDITIONED, HomographyStatus.COLLINEAR,
+                              HomographyStatus.NAN_INPUT]
+    np.testing.assert_allclose(np.asarray(out["four-point"].conditioning), np.asarray(out["normal"].conditioning), rtol=1e-10, atol=1e-14)
+    Hs = {k: np.asarray(v.H) * np.sign(np.asarray(v.H)[:, 2:, 2:]) for k, v in out.items()}
+    np.testing.assert_allclose(Hs["four-point"][:200], Hs["normal"][:200], atol=1e-9)
+    np.testing.assert_allclose(Hs["four-point"][:200], Hs["eigh"][:200], atol=1e-9)
+    # finite gradients through the closed form, on good and degenerate sets alike
+    g = jax.grad(lambda d: jnp.sum(jax.vmap(lambda s, d: estimate_homography(s, d, solver="four-point").H)(S[198:202], d) ** 2))(D[198:202])
+    assert np.all(np.isfinite(np.asarray(g[:3])))
+    with pytest.raises(ValueError, match="exactly 4"):
+        estimate_homography(jnp.ones((5, 2)), jnp.ones((5, 2)), solver="four-point")
+    # which solver each style picks (the result of the explicit solver, bit for bit)
+    s4, d4 = jnp.asarray(srcs[0], jnp.float32), jnp.asarray(dsts[0], jnp.float32)
+    s8, d8 = jnp.concatenate([s4, s4 + 7.0]), jnp.concatenate([d4, d4 + 7.0])
+    for style_name, four, more in (("fused", "four-point", "normal"), ("fused-dlt", "normal", "normal")):
+        with kernel_style(style_name):
+            for (a, b), sv in (((s4, d4), four), ((s8, d8), more)):
+                picked = jax.jit(lambda a, b: estimate_homography(a, b).H)(a, b)
+                explicit = jax.jit(lambda a, b, sv=sv: estimate_homography(a, b, solver=sv).H)(a, b)
+                np.testing.assert_array_equal(np.asarray(picked), np.asarray(explicit))
+
+
 def test_kernel_style_setting():
     with kernel_style("auto"):
         assert active_kernels() == ("library" if jax.default_backend() == "cpu" else "fused")

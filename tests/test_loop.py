@@ -228,7 +228,7 @@ def test_face_normal_push_with_a_curvature_bound_converges_on_case0():
                                                ("ideal_pivot", "center", "'centroid', 'contact_line'"),
                                                ("feature_kind", "corner", "'corners', 'corners+midpoints'"),
                                                ("dtype", "float16", "'float32', 'float64'"),
-                                               ("vision_kernels", "fast", "'auto', 'fused', 'fused-barrier', 'library'"),
+                                               ("vision_kernels", "fast", "'auto', 'fused', 'fused-barrier', 'fused-dlt', 'library'"),
                                                ("backend", "mujoco", "'ideal', 'mjx'")])
 def test_unknown_options_fail_at_construction(field, bad, allowed):
     """A typo in a static option fails when the settings are made (before any tracing), naming the allowed values."""

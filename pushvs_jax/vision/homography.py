@@ -1,4 +1,5 @@
-"""Homography estimation by the normalised DLT (Hartley), eq. (1)-(2), refined by Gauss-Newton.
+"""Homography estimation by the normalised DLT (Hartley), eq. (1)-(2), refined by Gauss-Newton
+(or, for exactly four points, the exact solution in closed form).
 
 ``estimate_homography(src, dst)`` returns H with dst ~ H @ src (any scale) and
 a status code.  It is a pure JAX function of one unbatched sample: no host
@@ -32,7 +33,7 @@ import numpy as np
 
 from .._checks import check_points
 from ._linalg import cholesky_solve, homogeneous, matmul, safe_div, safe_sqrt
-from .kernels import fused, traced_once
+from .kernels import four_point, fused, traced_once
 
 
 class HomographyStatus(enum.IntEnum):
@@ -143,6 +144,47 @@ def _refine(h, basis, xs, xd, w, iterations):
     return h
 
 
+def _square_to_quad(q):
+    """The homography that maps the unit square's corners (0,0), (1,0), (1,1), (0,1) to q's four points
+    (Heckbert's closed form, times its denominator: no division, so four points with three on a line give
+    a singular matrix, never an inf)."""
+    (x0, y0), (x1, y1), (x2, y2), (x3, y3) = ((q[i, 0], q[i, 1]) for i in range(4))
+    dx1, dx2, dx3 = x1 - x2, x3 - x2, x0 - x1 + x2 - x3
+    dy1, dy2, dy3 = y1 - y2, y3 - y2, y0 - y1 + y2 - y3
+    den = dx1 * dy2 - dx2 * dy1
+    g = dx3 * dy2 - dx2 * dy3
+    h = dx1 * dy3 - dx3 * dy1
+    return jnp.stack(
+        [
+            jnp.stack([den * (x1 - x0) + g * x1, den * (x3 - x0) + h * x3, den * x0]),
+            jnp.stack([den * (y1 - y0) + g * y1, den * (y3 - y0) + h * y3, den * y0]),
+            jnp.stack([g, h, den]),
+        ]
+    )
+
+
+def _adjugate3(m):
+    """The adjugate of a 3x3 matrix (its inverse times its determinant)."""
+
+    def c(i, j):  # the cofactor of entry (i, j)
+        r = [k for k in range(3) if k != i]
+        s = [k for k in range(3) if k != j]
+        sign = -1.0 if (i + j) % 2 else 1.0
+        return sign * (m[r[0], s[0]] * m[r[1], s[1]] - m[r[0], s[1]] * m[r[1], s[0]])
+
+    return jnp.stack([jnp.stack([c(j, i) for j in range(3)]) for i in range(3)])
+
+
+def _four_point(xs, xd):
+    """The exact homography of four correspondences (normalised, homogeneous xs, xd with last coordinate 1),
+    xd ~ H xs, as a 9-vector of unit norm with h9 > 0 (the gauge of the "normal" solver): the square-to-quad
+    map of xd after the inverse of that of xs.  Elementwise operations only, about 200 of them."""
+    Hn = matmul(_square_to_quad(xd[:, :2]), _adjugate3(_square_to_quad(xs[:, :2])))
+    h = Hn.reshape(-1)
+    h = jnp.where(h[8] < 0, -h, h)
+    return h / safe_sqrt(jnp.sum(h * h))
+
+
 def _dlt(src, dst, w, iterations=2, solver="normal"):
     Ts = _hartley(src, w)
     Td = _hartley(dst, w)
@@ -163,7 +205,7 @@ def _dlt(src, dst, w, iterations=2, solver="normal"):
         basis = evecs[:, 1:]
         cond = safe_div(evals[1], evals[-1], jnp.finfo(src.dtype).tiny)
     else:
-        # Fix the gauge h9 = 1: in coordinates centred on the points, h9 = 0 would send the centroid of
+        # ("normal" and "four-point") Fix the gauge h9 = 1: in coordinates centred on the points, h9 = 0 would send the centroid of
         # src to infinity, which no view of a plane in front of the camera does.  Then A h = 0 is the
         # least-squares problem M8 h8 = -m9 (M8 = M[:8, :8]), an 8x8 Cholesky solve.
         scale = jnp.trace(M) / 9.0
@@ -175,6 +217,12 @@ def _dlt(src, dst, w, iterations=2, solver="normal"):
         # The smallest squared pivot bounds M8's smallest eigenvalue from above (each is the last pivot of a
         # leading block); it falls to ~0 when the null space of M is not one-dimensional.  Over trace(M) / 9.
         cond = jnp.maximum(jnp.min(piv), 0.0) / 9.0
+        if solver == "four-point":
+            # Four points: the DLT's solution interpolates them, and so does the closed form, without the
+            # normal equations' squared condition number that the Gauss-Newton steps would correct.  The
+            # solve above is then dead code (XLA drops it); its pivots still give ``cond``.
+            h = _four_point(xs, xd)
+            iterations = 0
     if iterations:
         h = _refine(h, basis, xs, xd, w, iterations)
     Hn = h.reshape(3, 3)
@@ -215,7 +263,13 @@ def estimate_homography(src, dst, weights=None, *, rel_tol=None, refine: int = 2
         the DLT (static; 0 gives the plain normalised DLT).
       solver: (static) how the DLT's null vector is found; None: "normal"
         with the "fused" kernel style (``vision.kernels``: the default on a
-        GPU), "eigh" with "library" (the default on a CPU). "normal": the
+        GPU; "four-point" there when N == 4 and ``refine`` > 0, except in
+        the styles "fused-dlt" and "fused-barrier"), "eigh" with "library"
+        (the default on a CPU). "four-point" (N == 4 only): the exact
+        homography of the four correspondences in closed form (the
+        square-to-quad maps, Heckbert), which the DLT's solution and its
+        Gauss-Newton steps approach to rounding; ``refine`` is then moot and
+        ``conditioning`` is that of "normal". "normal": the
         gauge h33 = 1 of the normalised problem and an 8x8 Cholesky solve of
         its normal equations, in elementwise operations that fuse into a few
         kernels on a GPU (``conditioning`` is then the smallest
@@ -271,9 +325,11 @@ def estimate_homography(src, dst, weights=None, *, rel_tol=None, refine: int = 2
     dst_u = jnp.where(bad_input, safe_src, dst_c)
     w_u = jnp.where(bad_input, safe_wts, w_c)
     if solver is None:
-        solver = "normal" if fused() else "eigh"
-    if solver not in ("normal", "eigh"):
-        raise ValueError(f"unknown solver {solver!r}; choose 'normal' or 'eigh'")
+        solver = ("four-point" if n == 4 and refine > 0 and four_point() else "normal") if fused() else "eigh"
+    if solver not in ("normal", "eigh", "four-point"):
+        raise ValueError(f"unknown solver {solver!r}; choose 'normal', 'eigh' or 'four-point'")
+    if solver == "four-point" and n != 4:
+        raise ValueError(f"the 'four-point' solver takes exactly 4 correspondences, got {n}")
     H, cond = _dlt(src_u, dst_u, w_u, refine, solver)
     ill = (~bad_input) & (cond < jnp.asarray(1e-7 if dtype == jnp.float32 else 1e-14, dtype))
 

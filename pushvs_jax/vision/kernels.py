@@ -3,7 +3,12 @@
 * ``"fused"``: elementwise operations (unrolled small products and Cholesky factors): few, large fused
   kernels on a GPU, but a larger program, slower to compile.
 * ``"library"``: ``jnp.matmul``, ``jnp.linalg.solve``, ``eigh``: compact programs, as fast on a CPU.
-* ``"fused-barrier"``: ``"fused"``, with the 8x8 Cholesky solves' results behind an optimization barrier
+* ``"fused-dlt"``: ``"fused"`` as it was before the four-point closed form: four correspondences too go
+  through the normalised DLT's 8x8 normal equations and two Gauss-Newton steps (``estimate_homography``'s
+  ``solver="normal"``), where ``"fused"`` solves them exactly in closed form (``solver="four-point"``,
+  equal to rounding, 40 % fewer operations in the frame: docs/performance.md, "The four-point
+  homography").  Kept one key away for A/B runs.
+* ``"fused-barrier"``: ``"fused-dlt"``, with the 8x8 Cholesky solves' results behind an optimization barrier
   (``_linalg.cholesky_solve``): on an H100 the batch-65,536 loop of 10 s ran 1.5x faster with it, but two
   GPU compiles of small batches (3 and 8 rollouts) did not finish in 3-4 minutes, so it is not the
   default until that is understood (docs/performance.md, "The homography's factorisation").
@@ -38,6 +43,7 @@ class KernelStyle(enum.StrEnum):
     AUTO = "auto"
     FUSED = "fused"
     FUSED_BARRIER = "fused-barrier"
+    FUSED_DLT = "fused-dlt"
     LIBRARY = "library"
 
 
@@ -54,7 +60,7 @@ _ACTIVE: list[KernelStyle] = [KernelStyle.AUTO]  # a stack: the innermost ``kern
 
 @contextlib.contextmanager
 def kernel_style(style: str | KernelStyle) -> Iterator[KernelStyle]:
-    """Trace the vision inside this block with the kernel style ``style`` ("auto", "fused" or "library")."""
+    """Trace the vision inside this block with the kernel style ``style`` (a KernelStyle or its value)."""
     _ACTIVE.append(parse_kernel_style(style))
     try:
         yield _ACTIVE[-1]
@@ -63,7 +69,7 @@ def kernel_style(style: str | KernelStyle) -> Iterator[KernelStyle]:
 
 
 def active_kernels() -> str:
-    """The kernel style in force, resolved: "fused", "fused-barrier" or "library"."""
+    """The kernel style in force, resolved: "fused", "fused-dlt", "fused-barrier" or "library"."""
     style = _ACTIVE[-1]
     if style == KernelStyle.AUTO:
         return "library" if jax.default_backend() == "cpu" else "fused"
@@ -71,8 +77,13 @@ def active_kernels() -> str:
 
 
 def fused() -> bool:
-    """Whether the kernel style in force is "fused" (or "fused-barrier")."""
-    return active_kernels() in ("fused", "fused-barrier")
+    """Whether the kernel style in force is one of the fused ones ("fused", "fused-dlt", "fused-barrier")."""
+    return active_kernels() in ("fused", "fused-dlt", "fused-barrier")
+
+
+def four_point() -> bool:
+    """Whether the style in force solves four correspondences' homography in closed form ("fused" alone)."""
+    return active_kernels() == "fused"
 
 
 def solve_barrier() -> bool:

@@ -196,8 +196,10 @@ class RunConfig:
         KernelStyle.AUTO,
         "",
         "how the vision's linear algebra is written: 'fused' "
-        "(unrolled closed forms), 'library' (jnp.linalg), 'fused-barrier' ('fused' with the small solves "
-        "behind an optimization barrier: faster at large GPU batches, opt-in, vision.kernels) or 'auto' "
+        "(unrolled closed forms; four points' homography exactly in closed form), 'fused-dlt' ('fused' with "
+        "four points too through the DLT and its Gauss-Newton steps, as before), 'library' (jnp.linalg), "
+        "'fused-barrier' ('fused-dlt' with the small solves behind an optimization barrier: faster at large "
+        "GPU batches, opt-in, vision.kernels) or 'auto' "
         "('library' on a CPU, 'fused' on an accelerator); the results agree to rounding",
         late=True,
     )
