@@ -166,11 +166,13 @@ def _square_to_quad(q):
 def _adjugate3(m):
     """The adjugate of a 3x3 matrix (its inverse times its determinant)."""
 
+    e = [[m[i, j] for j in range(3)] for i in range(3)]  # each entry indexed once
+
     def c(i, j):  # the cofactor of entry (i, j)
         r = [k for k in range(3) if k != i]
         s = [k for k in range(3) if k != j]
-        sign = -1.0 if (i + j) % 2 else 1.0
-        return sign * (m[r[0], s[0]] * m[r[1], s[1]] - m[r[0], s[1]] * m[r[1], s[0]])
+        minor = e[r[0]][s[0]] * e[r[1]][s[1]] - e[r[0]][s[1]] * e[r[1]][s[0]]
+        return -minor if (i + j) % 2 else minor
 
     return jnp.stack([jnp.stack([c(j, i) for j in range(3)]) for i in range(3)])
 
