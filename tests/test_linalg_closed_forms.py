@@ -67,19 +67,25 @@ def test_smallest_eigvec_gradient_finite_when_large_eigenvalues_meet():
     assert bool(jnp.all(jnp.isfinite(g)))
 
 
+def _random_views(rng, count, n, spread, noise_px=0.0):
+    """``count`` pairs (src, dst) of ``n`` pixels, dst = H src for an H near the identity (``spread``) plus noise."""
+    srcs, dsts = [], []
+    for _ in range(count):
+        H = np.eye(3)
+        H[:2, :2] += rng.normal(size=(2, 2)) * spread
+        H[:2, 2] = rng.uniform(-50, 50, size=2)
+        H[2, :2] = rng.uniform(-1e-3, 1e-3, size=2)
+        src = rng.uniform(0, 640, size=(n, 2))
+        ph = np.c_[src, np.ones(n)] @ H.T
+        srcs.append(src), dsts.append(ph[:, :2] / ph[:, 2:] + (rng.normal(size=(n, 2)) * noise_px if noise_px else 0.0))
+    return srcs, dsts
+
+
 def test_homography_solvers_agree():
     rng = np.random.default_rng(3)
     est_n = jax.jit(jax.vmap(lambda s, d: estimate_homography(s, d, solver="normal")))
     est_e = jax.jit(jax.vmap(lambda s, d: estimate_homography(s, d, solver="eigh")))
-    srcs, dsts = [], []
-    for _ in range(50):
-        H = np.eye(3)
-        H[:2, :2] += rng.normal(size=(2, 2)) * 0.2
-        H[:2, 2] = rng.uniform(-50, 50, size=2)
-        H[2, :2] = rng.uniform(-1e-3, 1e-3, size=2)
-        src = rng.uniform(0, 640, size=(8, 2))
-        ph = np.c_[src, np.ones(8)] @ H.T
-        srcs.append(src), dsts.append(ph[:, :2] / ph[:, 2:] + rng.normal(size=(8, 2)) * 0.3)
+    srcs, dsts = _random_views(rng, 50, 8, 0.2, noise_px=0.3)
     a, b = est_n(jnp.asarray(np.stack(srcs)), jnp.asarray(np.stack(dsts))), est_e(jnp.asarray(np.stack(srcs)), jnp.asarray(np.stack(dsts)))
     assert np.all(np.asarray(a.status) == HomographyStatus.OK) and np.all(np.asarray(b.status) == HomographyStatus.OK)
     Ha = np.asarray(a.H) / np.asarray(a.H)[:, 2:, 2:]
@@ -97,15 +103,7 @@ def test_four_point_closed_form_is_the_dlt_solution():
     "normal", the same conditioning; every status of a degenerate set is the DLT's too.  The style "fused"
     picks the closed form for four points and the DLT for more; "fused-dlt" the DLT always."""
     rng = np.random.default_rng(5)
-    srcs, dsts = [], []
-    for _ in range(200):
-        H = np.eye(3)
-        H[:2, :2] += rng.normal(size=(2, 2)) * 0.3
-        H[:2, 2] = rng.uniform(-50, 50, size=2)
-        H[2, :2] = rng.uniform(-1e-3, 1e-3, size=2)
-        src = rng.uniform(0, 640, size=(4, 2))
-        ph = np.c_[src, np.ones(4)] @ H.T
-        srcs.append(src), dsts.append(ph[:, :2] / ph[:, 2:])
+    srcs, dsts = _random_views(rng, 200, 4, 0.3)
     # degenerate sets: a repeated point, three points on a line, all on one line, a NaN
     for bad in range(4):
         src = rng.uniform(0, 640, size=(4, 2))
