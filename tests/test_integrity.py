@@ -368,7 +368,8 @@ def test_a_read_only_out_exits_2_before_any_work(tmp_path, monkeypatch, capsys):
 def test_a_chunk_that_does_not_fit_is_refused_with_a_chunk_that_does(monkeypatch):
     """The compiled program's memory (XLA's estimate) against the device's free memory; nothing allocated.
     CPU devices, which report none, are held to the host's available memory, shared among them."""
-    mem = SimpleNamespace(output_size_in_bytes=6 << 30, temp_size_in_bytes=4 << 30, alias_size_in_bytes=0)
+    # the arguments are resident already: not part of what a call needs (10 GiB here, not 11)
+    mem = SimpleNamespace(argument_size_in_bytes=1 << 30, output_size_in_bytes=6 << 30, temp_size_in_bytes=4 << 30, alias_size_in_bytes=0)
     program = SimpleNamespace(memory_analysis=lambda: mem)
     gpu = SimpleNamespace(platform="gpu", memory_stats=lambda: {"bytes_limit": 8 << 30, "bytes_in_use": 3 << 30})
     with pytest.raises(ValueError, match=r"sweep\.chunk=4096: .*10\.00 GiB .* 5\.00 GiB free: set --set sweep\.chunk=1638 "):

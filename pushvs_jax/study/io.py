@@ -23,6 +23,7 @@ import platform
 import socket
 from collections.abc import Callable, Iterable
 from pathlib import Path
+from typing import NamedTuple
 
 import jax
 import jaxlib
@@ -32,10 +33,12 @@ from .._version import __version__
 from ..runtime import protected_write
 
 __all__ = [
+    "ProgramMemory",
     "arrays_digest",
     "claim",
     "claim_owner",
     "peak_device_bytes",
+    "program_memory",
     "release",
     "versions",
     "write_atomic",
@@ -99,6 +102,36 @@ def versions() -> dict:
     except Exception:  # pragma: no cover
         pass
     return out
+
+
+class ProgramMemory(NamedTuple):
+    """A compiled program's device memory by XLA's own accounting (bytes)."""
+
+    arguments: int
+    outputs: int
+    temporaries: int
+    aliased: int  # outputs that reuse an argument's buffer (donated), counted in both above
+
+    @property
+    def beyond_arguments(self) -> int:
+        """What a call adds beyond its (resident) arguments: outputs and temporaries, less the aliased."""
+        return self.outputs + self.temporaries - self.aliased
+
+    @property
+    def total(self) -> int:
+        """Arguments, outputs and temporaries, less the aliased."""
+        return self.arguments + self.beyond_arguments
+
+
+def program_memory(compiled) -> ProgramMemory | None:
+    """``compiled.memory_analysis()`` as a ProgramMemory; None where the backend has no memory analysis."""
+    try:
+        m = compiled.memory_analysis()
+        return ProgramMemory(
+            int(m.argument_size_in_bytes), int(m.output_size_in_bytes), int(m.temp_size_in_bytes), int(m.alias_size_in_bytes)
+        )
+    except Exception:  # pragma: no cover - backend without a memory analysis
+        return None
 
 
 def peak_device_bytes(devices: Iterable) -> int:

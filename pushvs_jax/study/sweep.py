@@ -66,6 +66,7 @@ from .io import (
     claim,
     claim_owner,
     peak_device_bytes,
+    program_memory,
     release,
     versions,
     write_json_atomic,
@@ -284,15 +285,6 @@ def _chunk_rows(k: int, size: int, n: int) -> range:
     return range(k * size, min((k + 1) * size, n))
 
 
-def _program_bytes(compiled) -> int | None:
-    """Device memory a call of ``compiled`` adds beyond its (resident) arguments: outputs + temporaries, bytes."""
-    try:
-        m = compiled.memory_analysis()
-        return int(m.output_size_in_bytes + m.temp_size_in_bytes - m.alias_size_in_bytes)
-    except Exception:  # backend without a memory analysis
-        return None
-
-
 def _free_device_bytes(devices) -> int | None:
     """The least free memory over ``devices`` (bytes), or None where the backend reports none (the CPU)."""
     free = []
@@ -330,7 +322,8 @@ def check_chunk_memory(compiled, devices, size: int) -> None:
     divided by their number.  Skipped (a debug note) where neither is known or
     the backend gives no analysis.
     """
-    need = _program_bytes(compiled)
+    memory = program_memory(compiled)  # what a call adds beyond its (resident) arguments
+    need = None if memory is None else memory.beyond_arguments
     free = _free_device_bytes(devices)
     where = str(devices[0])
     if free is None and devices[0].platform == "cpu":

@@ -54,7 +54,7 @@ import numpy as np
 from ..loop import batched_rollout
 from ..study.build import params_from_config, settings_from_config
 from ..study.config import ConfigError, apply_overrides
-from ..study.io import peak_device_bytes, versions, write_json_atomic
+from ..study.io import peak_device_bytes, program_memory, versions, write_json_atomic
 
 _log = logging.getLogger(__name__)
 
@@ -110,13 +110,10 @@ def timed(fn, *args, repeats: int):
     return statistics.median(ts), out
 
 
-def _program_bytes(compiled):
-    """The compiled program's device memory (arguments + outputs + temporaries, bytes), from XLA's own accounting."""
-    try:
-        m = compiled.memory_analysis()
-        return int(m.argument_size_in_bytes + m.output_size_in_bytes + m.temp_size_in_bytes - m.alias_size_in_bytes)
-    except Exception:  # pragma: no cover - backend without a memory analysis
-        return None
+def _program_bytes_per_rollout(compiled, batch: int) -> float | None:
+    """The compiled program's device memory (arguments, outputs, temporaries) over the batch; None if unknown."""
+    m = program_memory(compiled)
+    return None if m is None else m.total / batch
 
 
 @dataclass
@@ -171,7 +168,7 @@ def bench_loop(cfg, backend: str, batch: int, horizon_s: float, repeats: int, pe
         **rates(batch, horizon_s, compile_s, run_s, frames, n_phys),
         "converged": float(np.mean(np.asarray(summary.converged))),
         "peak_bytes_per_rollout": peak.per_rollout(batch),
-        "program_bytes_per_rollout": (lambda b: None if b is None else b / batch)(_program_bytes(compiled)),
+        "program_bytes_per_rollout": _program_bytes_per_rollout(compiled, batch),
     }
 
 
@@ -221,7 +218,7 @@ def bench_floor(cfg, batch: int, horizon_s: float, repeats: int, peak: PeakMemor
         "kind": "floor",
         **rates(batch, horizon_s, compile_s, run_s, frames, n_phys),
         "peak_bytes_per_rollout": peak.per_rollout(batch),
-        "program_bytes_per_rollout": (lambda b: None if b is None else b / batch)(_program_bytes(compiled)),
+        "program_bytes_per_rollout": _program_bytes_per_rollout(compiled, batch),
     }
 
 
