@@ -10,8 +10,8 @@
   homography").  Kept one key away for A/B runs.
 * ``"fused-barrier"``: ``"fused-dlt"``, with the 8x8 Cholesky solves' results behind an optimization barrier
   (``_linalg.cholesky_solve``): on an H100 the batch-65,536 loop of 10 s ran 1.5x faster with it, but two
-  GPU compiles of small batches (3 and 8 rollouts) did not finish in 3-4 minutes, so it is not the
-  default until that is understood (docs/performance.md, "The homography's factorisation").
+  GPU compiles of small batches (3 and 8 rollouts) did not finish in 3-4 minutes (the 8 without it: 73 s),
+  so it is opt-in (docs/performance.md, "The homography's factorisation").
 * ``"auto"`` (the default): ``"library"`` on a CPU, ``"fused"`` on any accelerator.
 
 Both compute the same functions (to rounding).  The style is read while a function is traced: trace under
