@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The GPU benchmark of BENCHMARKS.md, in one call on a machine with one GPU.
 # Usage: benchmarks/gpu_bench.sh OUTDIR [ideal] [mjx] [million] [baseline] [check] [endtoend] [roofline] [smallbatch]
-#                                 [mjx100k]
+#                                 [mjx100k] [styles]
 #   ideal, mjx: `pushvs bench` of each plant (and its profile); million: the 10^6-rollout summary-mode sweep;
 #   baseline: the ideal-plant bench of an older copy of the package in _baseline/ (before/after);
 #   check: the 8192-row GPU consistency sweep;
@@ -10,7 +10,9 @@
 #   roofline: one frame against the card (benchmarks/frame_roofline.py, batch 65,536);
 #   smallbatch: the compile of 8 rows of the 10^6 map, traced and kept, in the default fused style and in
 #   "fused-barrier" (benchmarks/kept_program.py; each a time limit of SMALL_LIMIT_S, 300 s unless set);
-#   mjx100k: the 10^5-rollout MJX map, from the command to the figures (sweeps/mjx_100k.toml --full).
+#   mjx100k: the 10^5-rollout MJX map, from the command to the figures (sweeps/mjx_100k.toml --full);
+#   styles: the vision's kernel styles STYLES ("fused-dlt fused" unless set) side by side: `pushvs bench` at
+#   batch 65,536 and a 10 s horizon, and the compile of 8 rows (benchmarks/kept_program.py, SMALL_LIMIT_S each).
 # Writes OUTDIR/{gpu.txt, ideal.txt, mjx.txt, million.txt, base.txt, check.txt, e2e_cold.txt, e2e_warm.txt,
 #   finished_run.txt, trace.txt, results.tgz (JSON, profiles, HLO)}.
 set -u
@@ -55,6 +57,14 @@ for part in $parts; do
       python3 benchmarks/frame_roofline.py --batch ${ROOF_BATCH:-65536} --horizons 2 12 > "$out/roofline.txt" 2>&1 ;;
     smallbatch)
       for style in fused fused-barrier; do
+        timeout ${SMALL_LIMIT_S:-300} python3 benchmarks/kept_program.py --config sweeps/million.toml \
+          --set run.vision_kernels=$style > "$out/smallbatch_$style.txt" 2>&1
+        echo "exit $?" >> "$out/smallbatch_$style.txt"
+      done ;;
+    styles)
+      for style in ${STYLES:-fused-dlt fused}; do
+        $P bench --backend ideal --sizes 65536 --horizon-s 10 --no-c-engine --repeats 3 --compile-cache off \
+          --set run.vision_kernels=$style --out "$w/bench_$style.json" > "$out/bench_$style.txt" 2>&1
         timeout ${SMALL_LIMIT_S:-300} python3 benchmarks/kept_program.py --config sweeps/million.toml \
           --set run.vision_kernels=$style > "$out/smallbatch_$style.txt" 2>&1
         echo "exit $?" >> "$out/smallbatch_$style.txt"
