@@ -115,7 +115,7 @@ def test_four_point_closed_form_is_the_dlt_solution():
             src[2:] = [0.3 * src[0] + 0.7 * src[1], 1.4 * src[0] - 0.4 * src[1]]
         srcs.append(src), dsts.append(src * 1.1 + 3.0 if bad < 3 else np.full((4, 2), np.nan))
     S, D = jnp.asarray(np.stack(srcs), jnp.float64), jnp.asarray(np.stack(dsts), jnp.float64)  # the suite runs with x64
-    out = {sv: jax.vmap(lambda s, d, sv=sv: estimate_homography(s, d, solver=sv))(S, D) for sv in ("four-point", "normal", "eigh")}
+    out = {sv: jax.jit(jax.vmap(lambda s, d, sv=sv: estimate_homography(s, d, solver=sv)))(S, D) for sv in ("four-point", "normal", "eigh")}
     for sv in ("normal", "eigh"):
         np.testing.assert_array_equal(np.asarray(out["four-point"].status), np.asarray(out[sv].status))
     st = np.asarray(out["four-point"].status)
@@ -127,19 +127,22 @@ def test_four_point_closed_form_is_the_dlt_solution():
     np.testing.assert_allclose(Hs["four-point"][:200], Hs["normal"][:200], atol=1e-9)
     np.testing.assert_allclose(Hs["four-point"][:200], Hs["eigh"][:200], atol=1e-9)
     # finite gradients through the closed form, on good and degenerate sets alike
-    g = jax.grad(lambda d: jnp.sum(jax.vmap(lambda s, d: estimate_homography(s, d, solver="four-point").H)(S[198:202], d) ** 2))(D[198:202])
+    g = jax.jit(jax.grad(lambda d: jnp.sum(jax.vmap(lambda s, d: estimate_homography(s, d, solver="four-point").H)(S[198:202], d) ** 2)))(D[198:202])
     assert np.all(np.isfinite(np.asarray(g[:3])))
     with pytest.raises(ValueError, match="exactly 4"):
         estimate_homography(jnp.ones((5, 2)), jnp.ones((5, 2)), solver="four-point")
-    # which solver each style picks (the result of the explicit solver, bit for bit)
+    # which solver each style picks: its traced program is the explicit solver's (and not the other one's)
     s4, d4 = jnp.asarray(srcs[0], jnp.float32), jnp.asarray(dsts[0], jnp.float32)
     s8, d8 = jnp.concatenate([s4, s4 + 7.0]), jnp.concatenate([d4, d4 + 7.0])
+
+    def program(a, b, solver=None):
+        return str(jax.make_jaxpr(lambda a, b: estimate_homography(a, b, solver=solver).H)(a, b))
+
     for style_name, four, more in (("fused", "four-point", "normal"), ("fused-dlt", "normal", "normal")):
         with kernel_style(style_name):
-            for (a, b), sv in (((s4, d4), four), ((s8, d8), more)):
-                picked = jax.jit(lambda a, b: estimate_homography(a, b).H)(a, b)
-                explicit = jax.jit(lambda a, b, sv=sv: estimate_homography(a, b, solver=sv).H)(a, b)
-                np.testing.assert_array_equal(np.asarray(picked), np.asarray(explicit))
+            assert program(s4, d4) == program(s4, d4, four)
+            assert program(s4, d4) != program(s4, d4, "normal" if four == "four-point" else "four-point")
+            assert program(s8, d8) == program(s8, d8, more)
 
 
 def test_kernel_style_setting():
