@@ -20,8 +20,9 @@ _UNROLL_K = 32
 # "fused": the per-frame linear algebra written out in elementwise operations (unrolled small products, an
 #   unrolled 8x8 Cholesky, the homography's normal equations): few, large fused kernels on a GPU, where every
 #   library call (dot, LU, eigh) is a launch of its own; but a larger program, slower to compile.
-# "library": jnp.matmul, jnp.linalg.solve and eigh: compact programs that compile about twice as fast, and
-#   run as fast on a CPU.
+# "library": jnp.matmul, jnp.linalg.solve and eigh: compact programs that compile about twice as fast (on a
+#   2-core CPU at batch 64 a frame runs 4x slower than with "fused" since its four-point homography:
+#   vision.kernels).
 # "auto" (default): "library" on a CPU, "fused" on any accelerator.  Both compute the same functions (they
 #   agree to rounding; tests/test_linalg_closed_forms.py).  Read at trace time, from ``kernels.kernel_style``
 #   (the loop traces under ``LoopSettings.vision_kernels``, so the style is part of every compile-cache key).

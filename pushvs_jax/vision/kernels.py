@@ -2,7 +2,10 @@
 
 * ``"fused"``: elementwise operations (unrolled small products and Cholesky factors): few, large fused
   kernels on a GPU, but a larger program, slower to compile.
-* ``"library"``: ``jnp.matmul``, ``jnp.linalg.solve``, ``eigh``: compact programs, as fast on a CPU.
+* ``"library"``: ``jnp.matmul``, ``jnp.linalg.solve``, ``eigh``: compact programs, faster to compile; the CPU's
+  default and the reference (the goldens).  Not faster to run: on the 2-core CPU, a frame at batch 64 took
+  0.95 ms against 0.23 ms with ``"fused"`` (``python benchmarks/frame_roofline.py --batch 64 --set
+  run.vision_kernels=STYLE``, 2026-12-25).
 * ``"fused-dlt"``: ``"fused"`` as it was before the four-point closed form: four correspondences too go
   through the normalised DLT's 8x8 normal equations and two Gauss-Newton steps (``estimate_homography``'s
   ``solver="normal"``), where ``"fused"`` solves them exactly in closed form (``solver="four-point"``,
