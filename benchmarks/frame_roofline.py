@@ -35,8 +35,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import re
-import statistics
-import time
 from collections import defaultdict
 
 import jax
@@ -47,6 +45,7 @@ from pushvs_jax.loop import batched_rollout, loop_start
 from pushvs_jax.study.build import params_for_rows, params_from_config, settings_from_config
 from pushvs_jax.study.config import load_config
 from pushvs_jax.study.sweep import design
+from pushvs_jax.tools.bench import timed
 from pushvs_jax.vision.kernels import active_kernels, kernel_style
 
 # (fp32 FLOP/s without the tensor cores, memory bandwidth B/s) by a substring of jax's device_kind: the data
@@ -307,13 +306,7 @@ def main() -> None:
         s_h = dataclasses.replace(settings, n_frames=round(h * settings.n_frames / cfg.run.horizon_s))
         compiled = batched_rollout(s_h).lower(p).compile()
         texts[s_h.n_frames] = compiled.as_text()
-        jax.block_until_ready(compiled(p).summary)
-        runs = []
-        for _ in range(args.repeats):
-            t0 = time.perf_counter()
-            jax.block_until_ready(compiled(p).summary)
-            runs.append(time.perf_counter() - t0)
-        times[s_h.n_frames] = statistics.median(runs)
+        times[s_h.n_frames], _ = timed(lambda compiled=compiled: compiled(p).summary, repeats=args.repeats)
         print(f"  horizon {h:g} s ({s_h.n_frames} frames): median run {times[s_h.n_frames]:.4f} s of {args.repeats}")
     (n1, t1), (n2, t2) = sorted(times.items())
     kernels, written, groups = hlo_frame_profile(texts[n1], n1)

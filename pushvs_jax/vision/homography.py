@@ -213,19 +213,19 @@ def _dlt(src, dst, w, iterations=2, solver="normal"):
         scale = jnp.trace(M) / 9.0
         M8 = M[:8, :8] / scale
         h8, piv = cholesky_solve(M8, -M[:8, 8] / scale)
-        h = jnp.concatenate([h8, jnp.ones((1,), h8.dtype)])
-        h = h / jnp.sqrt(jnp.sum(h * h))
-        basis = None  # steps in h1..h8 (the gauge's coordinates)
         # The smallest squared pivot bounds M8's smallest eigenvalue from above (each is the last pivot of a
         # leading block); it falls to ~0 when the null space of M is not one-dimensional.  Over trace(M) / 9.
         cond = jnp.maximum(jnp.min(piv), 0.0) / 9.0
+        basis = None  # steps in h1..h8 (the gauge's coordinates)
         if solver == "four-point":
             # Four points: the DLT's solution interpolates them, and so does the closed form, without the
-            # normal equations' squared condition number that the Gauss-Newton steps would correct.  The
-            # solve above is then dead code (XLA drops it); its pivots still give ``cond``.
+            # normal equations' squared condition number that the Gauss-Newton steps would correct.  h8 is
+            # then unused (XLA drops the solve); the pivots still give ``cond``.
             h = _four_point(xs, xd)
-            iterations = 0
-    if iterations:
+        else:
+            h = jnp.concatenate([h8, jnp.ones((1,), h8.dtype)])
+            h = h / jnp.sqrt(jnp.sum(h * h))
+    if iterations and solver != "four-point":  # the exact solution: nothing for Gauss-Newton to refine
         h = _refine(h, basis, xs, xd, w, iterations)
     Hn = h.reshape(3, 3)
     # Undo the normalisations: H = Td^-1 Hn Ts (Td is a similarity: closed-form inverse).

@@ -79,19 +79,22 @@ def active_kernels() -> str:
     return style.value
 
 
+_FUSED_STYLES = frozenset(s.value for s in (KernelStyle.FUSED, KernelStyle.FUSED_DLT, KernelStyle.FUSED_BARRIER))
+
+
 def fused() -> bool:
     """Whether the kernel style in force is one of the fused ones ("fused", "fused-dlt", "fused-barrier")."""
-    return active_kernels() in ("fused", "fused-dlt", "fused-barrier")
+    return active_kernels() in _FUSED_STYLES
 
 
 def four_point() -> bool:
     """Whether the style in force solves four correspondences' homography in closed form ("fused" alone)."""
-    return active_kernels() == "fused"
+    return active_kernels() == KernelStyle.FUSED
 
 
 def solve_barrier() -> bool:
     """Whether the style in force puts the small Cholesky solves' results behind an optimization barrier."""
-    return active_kernels() == "fused-barrier"
+    return active_kernels() == KernelStyle.FUSED_BARRIER
 
 
 class _Static:
