@@ -5,7 +5,8 @@
     python benchmarks/same_summaries.py compare old.npz new.npz
 
 ``run`` writes the summaries of the config's first ``--rows`` rows (one compiled batch, no trajectories);
-``compare`` prints the fields that differ (NaN equal to NaN): none means bit for bit the same.
+``compare`` prints the fields that differ (NaN equal to NaN): none means bit for bit the same; for each that
+differs, how many rows and the largest difference over the rollouts both runs call converged and over the others.
 """
 
 from __future__ import annotations
@@ -31,6 +32,15 @@ def main() -> None:
         a, b = np.load(args.a), np.load(args.b)
         differ = [f for f in a.files if f not in b.files or not np.array_equal(a[f], b[f], equal_nan=True)]
         print(f"{len(a['converged'])} rollouts, {len(a.files)} fields; differ: {differ or 'none'}")
+        conv = np.asarray(a["converged"], bool) & np.asarray(b["converged"], bool)
+        for f in differ:  # by how much: over the rollouts both call converged, and over the others
+            if f not in b.files:
+                continue
+            d = np.abs(np.asarray(a[f], float) - np.asarray(b[f], float))
+            rows = int(np.sum(~np.isclose(a[f], b[f], rtol=0, atol=0, equal_nan=True)))
+            parts = [f"{name} max {np.nanmax(d[m]):.3g}" for name, m in (("converged", conv), ("others", ~conv))
+                     if np.isfinite(d[m]).any()]  # fmt: skip
+            print(f"  {f}: {rows} rows differ; " + ", ".join(parts))
         return
     from pushvs_jax.loop import batched_rollout
     from pushvs_jax.study.build import params_for_rows, params_from_config, settings_from_config
