@@ -81,6 +81,8 @@ from ..vision import (
     target_polygon,
 )
 from .carry import Accumulators, FeedforwardMemory, FrameCarry, PivotMemory, StrictGrade, TrackMemory
+from .kernel import pallas_frames
+from .lanes import scan_as_lanes
 from .settings import (
     ContactSemantics,
     ContactSpeeds,
@@ -88,6 +90,7 @@ from .settings import (
     Endgame,
     FeatureKind,
     FeedforwardRate,
+    FrameKernel,
     FrameRecord,
     LoopSettings,
     MarginStance,
@@ -885,6 +888,10 @@ def _scan_frames(step, carry0: FrameCarry, keys, settings: LoopSettings):
 
         carry, recs = jax.lax.scan(block, carry0, blocks)
         return carry, recs, None
+    if settings.frame_kernel == FrameKernel.LANES:
+        return scan_as_lanes(lambda c, k: step(c, k)[0], carry0, keys), None, None
+    if settings.frame_kernel == FrameKernel.PALLAS:
+        return pallas_frames(lambda c, k: step(c, k)[0], carry0, keys), None, None
     carry, _ = jax.lax.scan(lambda c, k: (step(c, k)[0], None), carry0, keys)
     return carry, None, None
 

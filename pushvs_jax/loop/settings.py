@@ -124,6 +124,16 @@ class Endgame(enum.StrEnum):
     HOLD_BEARING = "hold_bearing"
 
 
+class FrameKernel(enum.StrEnum):
+    """How the horizon's frames are compiled (loop.lanes, loop.kernel): "xla" (the frame over arrays of the batch,
+    the reference), "lanes" (every scalar of a rollout one array over the batch: elementwise work XLA fuses) or
+    "pallas" (the whole horizon one Pallas kernel per block of rollouts; interpreted off a GPU)."""
+
+    XLA = "xla"
+    LANES = "lanes"
+    PALLAS = "pallas"
+
+
 class DType(enum.StrEnum):
     """The rollout's floating-point type."""
 
@@ -147,6 +157,7 @@ _ENUM_FIELDS = {
     "ideal_pivot": IdealPivot,
     "dtype": DType,
     "vision_kernels": KernelStyle,
+    "frame_kernel": FrameKernel,
     "stop_rule": StopRule,
     "contact_semantics": ContactSemantics,
     "vision_filter": VisionFilter,
@@ -198,6 +209,7 @@ class LoopSettings:
     dtype: DType = DType.FLOAT32
     smooth: bool = False  # differentiable mode (study.optimize): no event stops the rollout; per-frame signals returned
     vision_kernels: KernelStyle = KernelStyle.AUTO  # how the vision's linear algebra is written (vision.kernels)
+    frame_kernel: FrameKernel = FrameKernel.XLA  # how the horizon's frames are compiled (FrameKernel)
     mjx_speed_cap: float = paper.MJX_SPEED_CAP  # m/s: the MJX plant's robots never exceed this (quasi-static)
     stop_rule: StopRule = StopRule.IMAGE  # paper.STOP
     stop_rho: float = paper.STOP_RHO  # units of L: "image" stops when rho_bar < stop_rho ...
@@ -276,6 +288,24 @@ class LoopSettings:
         for name in ("record_every", "calibration_views", "degenerate_grace", "pull_grace", "max_gap_frames"):
             if int(getattr(self, name)) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        if self.frame_kernel != FrameKernel.XLA:
+            culprit = [
+                why
+                for why, bad in (
+                    (f"backend {self.backend!r} (the ideal plant only)", self.backend != "ideal"),
+                    ("record_every > 0 (no trajectory)", int(self.record_every) > 0),
+                    ("smooth (no gradient)", bool(self.smooth)),
+                )
+                if bad
+            ]
+            if self.vision_kernels == KernelStyle.LIBRARY:
+                culprit.append("vision_kernels 'library' (jnp.linalg's solvers are no elementwise work)")
+            if culprit:
+                raise ValueError(
+                    f"frame_kernel {self.frame_kernel.value!r} runs the summary-only ideal loop; not with {', '.join(culprit)}"
+                )
+            if self.vision_kernels == KernelStyle.AUTO:  # the closed forms, on every platform
+                object.__setattr__(self, "vision_kernels", KernelStyle.FUSED)
         if self.mjx_support not in ("corners", "distributed"):
             raise ValueError(f"unknown mjx_support {self.mjx_support!r}; choose one of ['corners', 'distributed']")
         if int(self.mjx_support_grid) < 2:

@@ -115,6 +115,7 @@ def settings_from_config(cfg: Config, record: bool = True) -> LoopSettings:
         marker_spacing=cfg.robots.marker_spacing,
         dtype=run.dtype,
         vision_kernels=run.vision_kernels,
+        frame_kernel=run.frame_kernel,
         mjx_speed_cap=cfg.robots.mjx_max_speed,
         stop_rule=cfg.convergence.stop,
         stop_rho=cfg.convergence.stop_rho,

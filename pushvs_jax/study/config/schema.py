@@ -34,6 +34,7 @@ from ...loop import (
     ReferencePoint,
     StopRule,
 )
+from ...loop.settings import FrameKernel
 from ...vision.kernels import KernelStyle
 from .axes import check_axes
 from .errors import ConfigError, Invalid, from_validation, g, got, show
@@ -201,6 +202,16 @@ class RunConfig:
         "'fused-barrier' ('fused-dlt' with the small solves behind an optimization barrier: faster at large "
         "GPU batches, opt-in, vision.kernels) or 'auto' "
         "('library' on a CPU, 'fused' on an accelerator); the results agree to rounding",
+        late=True,
+    )
+    frame_kernel: FrameKernel = _f(
+        FrameKernel.XLA,
+        "",
+        "how the horizon's frames are compiled: 'xla' (the frame over arrays of the batch, the reference), "
+        "'lanes' (every scalar of a rollout its own array over the batch, elementwise work that XLA fuses) or "
+        "'pallas' (the whole horizon one Pallas kernel per block of rollouts; a GPU's Triton, interpreted "
+        "elsewhere); the ideal plant without trajectory or gradient only; the results agree to rounding "
+        "(docs/performance.md, 'The ideal loop as one kernel')",
         late=True,
     )
 
