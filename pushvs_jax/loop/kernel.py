@@ -26,8 +26,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
+from jax.extend import core as jcore
 
-from .lanes import LaneEvaluator, flat_lanes, is_key, lane_dtypes, lane_shapes, unflat_lanes
+from .lanes import LaneEvaluator, flat_lanes, is_key, is_traced, lane_dtypes, lane_shapes, unflat_lanes
 
 # Rollouts a program instance owns, and the warps that run it (one rollout a thread at the default).  Part of
 # the compiled program (the compile cache keys on it); PUSHVS_PALLAS_BLOCK / PUSHVS_PALLAS_WARPS override them.
@@ -56,7 +57,7 @@ def _check_words(dtypes, what: str) -> None:
 
 def _to_words(x: jax.Array) -> jax.Array:
     """(batch, ...) of one of _WORD_DTYPES -> (n, batch) int32 rows."""
-    x = jax.random.key_data(x) if is_key(jax.core.get_aval(x)) else x
+    x = jax.random.key_data(x) if is_key(jax.typeof(x)) else x
     x = jnp.reshape(x, (x.shape[0], -1))
     if x.dtype == jnp.bool_:
         w = x.astype(jnp.int32)
@@ -103,11 +104,11 @@ def pallas_frames(step: Callable, carry0, keys):
     For one rollout (no batch axis), as ``loop.rollout`` traces it; ``keys``: (n_frames, 2) uint32, one per frame.
     """
     closed = jax.make_jaxpr(step)(carry0, keys[0])
-    dynamic = [i for i, c in enumerate(closed.consts) if isinstance(c, jax.core.Tracer)]
+    dynamic = [i for i, c in enumerate(closed.consts) if is_traced(c)]
     dyn_consts = [closed.consts[i] for i in dynamic]
     leaves, treedef = jax.tree.flatten(carry0)
-    c_avals = [jax.core.get_aval(x) for x in leaves]
-    k_avals = [jax.core.get_aval(c) for c in dyn_consts]
+    c_avals = [jax.typeof(x) for x in leaves]
+    k_avals = [jax.typeof(c) for c in dyn_consts]
     _check_words(lane_dtypes(c_avals), "carry")
     _check_words(lane_dtypes(k_avals), "frame's constants")
 
@@ -117,8 +118,10 @@ def pallas_frames(step: Callable, carry0, keys):
         for i, c in zip(dynamic, consts, strict=True):
             full[i] = c
 
+        frame = jcore.jaxpr_as_fun(jcore.ClosedJaxpr(closed.jaxpr, full))
+
         def body(c, k):
-            return jax.core.eval_jaxpr(closed.jaxpr, full, *c, k), None
+            return frame(*c, k), None
 
         return lax.scan(body, list(carry), ks)[0]
 

@@ -72,6 +72,14 @@ def constant_elements(value) -> np.ndarray:
     return out
 
 
+def is_traced(x) -> bool:
+    """Whether ``x`` is a value being traced (it depends on the rollout) rather than a concrete array."""
+    if isinstance(x, np.ndarray | np.generic | int | float | bool):
+        return False
+    tracer = getattr(jax.core, "Tracer", None)
+    return isinstance(x, tracer) if tracer is not None else not jax.core.is_concrete(x)
+
+
 def is_key(aval) -> bool:
     return jax.dtypes.issubdtype(getattr(aval, "dtype", None), jax.dtypes.prng_key)
 
@@ -131,7 +139,7 @@ class LaneEvaluator:
     # -- arrays ----------------------------------------------------------------------------------------------------
     def explode(self, x) -> np.ndarray:
         """A JAX value of one rollout (or a concrete array) as an object array of lanes (keys: their words)."""
-        if not isinstance(x, jax.core.Tracer):
+        if not is_traced(x):
             return constant_elements(x)
         if is_key(x.aval):
             x = jax.random.key_data(x)
@@ -473,7 +481,7 @@ def scan_as_lanes(step: Callable, carry0, xs):
     closed = jax.make_jaxpr(step)(carry0, jax.tree.map(lambda x: x[0], xs))
     ev = LaneEvaluator(())
     leaves, treedef = jax.tree.flatten(carry0)
-    c_avals = [jax.core.get_aval(x) for x in leaves]
+    c_avals = [jax.typeof(x) for x in leaves]
     c_shapes, c_dtypes = lane_shapes(c_avals), lane_dtypes(c_avals)
     consts = [ev.explode(c) for c in closed.consts]
     x_words = [jnp.reshape(_words(x), (x.shape[0], -1)) for x in jax.tree.leaves(xs)]
@@ -495,7 +503,7 @@ def scan_as_lanes(step: Callable, carry0, xs):
 
 
 def _words(x):
-    return jax.random.key_data(x) if is_key(jax.core.get_aval(x)) else x
+    return jax.random.key_data(x) if is_key(jax.typeof(x)) else x
 
 
 def _expand_dtypes(shapes, dtypes) -> list:
