@@ -237,6 +237,37 @@ class LaneEvaluator:
     def _concatenate(self, eqn, ins, *, dimension):
         return [np.concatenate(ins, axis=dimension)]
 
+    @staticmethod
+    def _new_axis(params, big: tuple, small: tuple, n: int) -> int:
+        """The axis of size ``n`` that ``big`` has and ``small`` lacks (``params["axis"]`` where given)."""
+        if "axis" in params:
+            return int(params["axis"]) % len(big)
+        for a in range(len(big)):
+            if big[a] == n and big[:a] + big[a + 1 :] == small:
+                return a
+        raise NotImplementedError(f"loop.lanes: no axis of {n} takes {small} to {big}")
+
+    def _stack(self, eqn, ins, **params):  # newer JAX: jnp.stack as one primitive
+        axis = self._new_axis(params, tuple(eqn.outvars[0].aval.shape), tuple(eqn.invars[0].aval.shape), len(ins))
+        return [np.stack(ins, axis=axis)]
+
+    def _unstack(self, eqn, ins, **params):
+        axis = self._new_axis(params, tuple(eqn.invars[0].aval.shape), tuple(eqn.outvars[0].aval.shape), len(eqn.outvars))
+        return [np.take(ins[0], i, axis=axis).copy() for i in range(len(eqn.outvars))]
+
+    def _platform_index(self, eqn, ins, *, platforms, has_default=False, **_):
+        """The branch of ``lax.platform_dependent`` for the device the program is for (a constant)."""
+        here = {"gpu": {"cuda", "rocm", "gpu"}}.get(jax.default_backend(), {jax.default_backend()})
+        default = len(platforms) if has_default else None
+        for i, names in enumerate(platforms):
+            if names is None:
+                default = i
+            elif here & set(names):
+                return [constant_elements(np.int32(i))]
+        if default is None:
+            raise NotImplementedError(f"loop.lanes: no branch of {platforms} for {sorted(here)}")
+        return [constant_elements(np.int32(default))]
+
     def _split(self, eqn, ins, *, sizes, axis):
         return list(np.split(ins[0], np.cumsum(sizes)[:-1], axis=axis))
 
