@@ -203,10 +203,7 @@ class LaneEvaluator:
             return handler(eqn, ins, **params)
         for key in _CALL_PARAMS:
             if key in params:
-                sub = params[key]
-                if isinstance(sub, jcore.ClosedJaxpr):
-                    return self.eval_closed(sub, ins)
-                return self.eval_jaxpr(sub, [], ins)
+                return self.eval_jaxpr(*self._sub(params[key]), ins)
         raise NotImplementedError(f"the lane evaluator has no rule for the primitive {name!r} (loop.lanes)")
 
     # -- data movement ---------------------------------------------------------------------------------------------
@@ -391,12 +388,21 @@ class LaneEvaluator:
         return [out.reshape(batch_shape + m_shape + n_shape)]
 
     # -- control flow ----------------------------------------------------------------------------------------------
-    def _scan(self, eqn, ins, *, length, reverse, jaxpr, num_consts, num_carry, **_):
+    def _sub(self, j):
+        """(jaxpr, its constants as elements) of a ClosedJaxpr or an open Jaxpr."""
+        return (j.jaxpr, [self.explode(c) for c in j.consts]) if isinstance(j, jcore.ClosedJaxpr) else (j, [])
+
+    def _scan(self, eqn, ins, *, length, reverse=False, jaxpr, **params):
+        if "ft_in" in params:  # newer JAX: the operands' groups (consts, carry, xs) as a flat tree
+            groups = params["ft_in"].unpack()
+            num_consts, num_carry = len(groups[0]), len(groups[1])
+        else:
+            num_consts, num_carry = params["num_consts"], params["num_carry"]
         consts, carry, xs = ins[:num_consts], ins[num_consts : num_consts + num_carry], ins[num_consts + num_carry :]
-        closed_consts = [self.explode(c) for c in jaxpr.consts]
+        body, closed_consts = self._sub(jaxpr)
         ys_steps = []
         for i in reversed(range(length)) if reverse else range(length):
-            outs = self.eval_jaxpr(jaxpr.jaxpr, closed_consts, list(consts) + list(carry) + [x[i] for x in xs])
+            outs = self.eval_jaxpr(body, closed_consts, list(consts) + list(carry) + [x[i] for x in xs])
             carry, ys = outs[:num_carry], outs[num_carry:]
             ys_steps.append(ys)
         if reverse:
@@ -408,8 +414,8 @@ class LaneEvaluator:
     def _cond(self, eqn, ins, *, branches, **_):
         index, ops = ins[0][()], ins[1:]
         if not is_lane(index):
-            return self.eval_closed(branches[int(np.clip(int(index), 0, len(branches) - 1))], ops)
-        outs = [self.eval_closed(b, ops) for b in branches]
+            return self.eval_jaxpr(*self._sub(branches[int(np.clip(int(index), 0, len(branches) - 1))]), ops)
+        outs = [self.eval_jaxpr(*self._sub(b), ops) for b in branches]
         result = outs[0]
         for k, branch in enumerate(outs[1:], start=1):
             hit = self.bind(lax.eq_p, index, np.asarray(k, index.dtype))
