@@ -163,7 +163,7 @@ def _kernel_call(closed, dynamic, k_avals, c_avals, consts, carry, ks, batch: in
     folded = {i: c for i, c in enumerate(closed.consts) if i not in set(dynamic)}
 
     def kernel(c_ref, s_ref, k_ref, o_ref):
-        ev = LaneEvaluator((block,))
+        ev = LaneEvaluator((block,), roll_scans=True)
         folded_els = {i: ev.explode(c) for i, c in folded.items()}
 
         def body(t, flat):

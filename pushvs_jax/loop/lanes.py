@@ -103,8 +103,9 @@ class LaneEvaluator:
         rollouts inside a kernel).
     """
 
-    def __init__(self, lane_shape: tuple[int, ...] = ()):
+    def __init__(self, lane_shape: tuple[int, ...] = (), roll_scans: bool = False):
         self.lane_shape = tuple(lane_shape)
+        self.roll_scans = roll_scans  # a scan without xs and ys as a fori_loop over lanes, not unrolled
         self._host = jax.devices("cpu")[0]
 
     # -- elements --------------------------------------------------------------------------------------------------
@@ -400,6 +401,17 @@ class LaneEvaluator:
             num_consts, num_carry = params["num_consts"], params["num_carry"]
         consts, carry, xs = ins[:num_consts], ins[num_consts : num_consts + num_carry], ins[num_consts + num_carry :]
         body, closed_consts = self._sub(jaxpr)
+        n_ys = len(eqn.outvars) - num_carry
+        if self.roll_scans and not xs and not n_ys:
+            shapes = [c.shape for c in carry]
+            dtypes = [np.dtype(v.aval.dtype) for v in body.invars[num_consts:] for _ in range(math.prod(v.aval.shape))]
+
+            def step(i, flat):
+                outs = self.eval_jaxpr(body, closed_consts, list(consts) + unflat_lanes(list(flat), shapes))
+                return tuple(self.lane(e, d) for e, d in zip(flat_lanes(outs), dtypes, strict=True))
+
+            flat = lax.fori_loop(0, length, step, tuple(self.lane(e, d) for e, d in zip(flat_lanes(carry), dtypes, strict=True)))
+            return unflat_lanes(list(flat), shapes)
         ys_steps = []
         for i in reversed(range(length)) if reverse else range(length):
             outs = self.eval_jaxpr(body, closed_consts, list(consts) + list(carry) + [x[i] for x in xs])
@@ -407,7 +419,6 @@ class LaneEvaluator:
             ys_steps.append(ys)
         if reverse:
             ys_steps = ys_steps[::-1]
-        n_ys = len(eqn.outvars) - num_carry
         stacked = [np.stack([step[j] for step in ys_steps]) if ys_steps else obj((0,)) for j in range(n_ys)]
         return list(carry) + stacked
 
