@@ -6,8 +6,8 @@ for each, and how far their summaries are from the first one's.
 
 For each kernel: the compile (``lower().compile()``, no compile cache), the median run of ``--repeats`` (the
 summary back on the host), control steps per second (rollout-frames per second, as ``pushvs bench`` counts
-them); then, against the first kernel, every summary field: the largest difference of a float field (NaN where
-both are NaN counts as equal) and the number of rollouts that differ in an integer or boolean field (outcome,
+them); then, against the first kernel, every summary field: the largest difference of a float field (equal infinities,
+and NaN where both are NaN, count as equal) and the number of rollouts that differ in an integer or boolean field (outcome,
 failure, phase).  ``--batch`` rows of the config's design, cycled.
 """
 
@@ -66,8 +66,8 @@ def main() -> None:
         for field in ref._fields:
             a, b = np.asarray(getattr(ref, field)), np.asarray(getattr(summaries[kernel], field))
             if a.dtype.kind == "f":
-                both_nan = np.isnan(a) & np.isnan(b)
-                diff = np.where(both_nan, 0.0, np.abs(a.astype(np.float64) - b))
+                same = (a == b) | (np.isnan(a) & np.isnan(b))  # equal infinities and NaN where both are NaN
+                diff = np.where(same, 0.0, np.abs(a.astype(np.float64) - b))
                 print(f"  {field:24s} largest difference {np.max(diff) if diff.size else 0.0:.3g}"
                       f"{'' if np.array_equal(np.isnan(a), np.isnan(b)) else '  (NaN in different rollouts)'}")  # fmt: skip
             else:

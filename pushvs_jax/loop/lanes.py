@@ -41,7 +41,9 @@ ELEMENTWISE = frozenset({
     "atan", "atan2", "sinh", "cosh", "tanh", "asinh", "acosh", "atanh", "logistic", "erf", "erfc", "erf_inv",
     "pow", "convert_element_type", "bitcast_convert_type", "copy", "copy_p", "reduce_precision",
 })  # fmt: skip
-IDENTITY = frozenset({"stop_gradient", "optimization_barrier", "sharding_constraint", "random_wrap", "random_unwrap"})
+IDENTITY = frozenset({
+    "stop_gradient", "optimization_barrier", "sharding_constraint", "reshard", "mesh_cast", "random_wrap", "random_unwrap",
+})  # fmt: skip
 _REDUCERS = {
     "reduce_sum": lax.add_p, "reduce_prod": lax.mul_p, "reduce_max": lax.max_p, "reduce_min": lax.min_p,
     "reduce_and": lax.and_p, "reduce_or": lax.or_p, "reduce_xor": lax.xor_p,
