@@ -136,7 +136,7 @@ def pallas_frames(step: Callable, carry0, keys):
         out = _kernel_call(closed, dynamic, k_avals, c_avals, consts, carry, ks, axis_size)
         return out, [True] * len(out)
 
-    return treedef.unflatten(frames(dyn_consts, leaves, keys))
+    return jax.tree.unflatten(treedef, frames(dyn_consts, leaves, keys))
 
 
 def _kernel_call(closed, dynamic, k_avals, c_avals, consts, carry, ks, batch: int) -> list:
@@ -181,11 +181,11 @@ def _kernel_call(closed, dynamic, k_avals, c_avals, consts, carry, ks, batch: in
             o_ref[r, :] = _lane_to_word(x, d)
 
     on_gpu = jax.devices()[0].platform == "gpu"
-    extra = {}
+    compiler_params = None
     if on_gpu:
         from jax.experimental.pallas import triton as plt
 
-        extra["compiler_params"] = plt.CompilerParams(num_warps=warps, num_stages=1)
+        compiler_params = plt.CompilerParams(num_warps=warps, num_stages=1)
 
     def spec(n):
         return pl.BlockSpec((n, block), lambda i: (0, i))
@@ -198,7 +198,7 @@ def _kernel_call(closed, dynamic, k_avals, c_avals, consts, carry, ks, batch: in
         out_specs=spec(s_rows.shape[0]),
         interpret=not on_gpu,
         name="pushvs_frames",
-        **extra,
+        compiler_params=compiler_params,
     )(c_rows, s_rows, k_rows)[:, :batch]
     result, r = [], 0
     for aval, shape in zip(c_avals, s_shapes, strict=True):

@@ -206,7 +206,7 @@ class LaneEvaluator:
             return handler(eqn, ins, **params)
         for key in _CALL_PARAMS:
             if key in params:
-                return self.eval_jaxpr(*self._sub(params[key]), ins)
+                return self.eval_sub(params[key], ins)
         raise NotImplementedError(f"the lane evaluator has no rule for the primitive {name!r} (loop.lanes)")
 
     # -- data movement ---------------------------------------------------------------------------------------------
@@ -316,6 +316,80 @@ class LaneEvaluator:
                 out[idx] = self.select(hit, out[idx], piece[idx])
         return [out]
 
+    # -- gathers and scatters at constant indices (``x.at[i]``, ``x[i]`` with Python indices) ----------------------
+    @staticmethod
+    def _constant_indices(indices: np.ndarray, name: str) -> np.ndarray:
+        if any(is_lane(e) for e in indices.reshape(-1)):
+            raise NotImplementedError(f"loop.lanes: {name} at indices that depend on the rollout")
+        return np.vectorize(int, otypes=[np.int64])(indices) if indices.size else np.zeros(indices.shape, np.int64)
+
+    @staticmethod
+    def _no_batching(dn, name: str) -> None:
+        if getattr(dn, "operand_batching_dims", ()):
+            raise NotImplementedError(f"loop.lanes: {name} with batching dimensions")
+
+    def _gather(self, eqn, ins, *, dimension_numbers, slice_sizes, mode, fill_value=None, **_):
+        operand, indices = ins
+        idx, dn = self._constant_indices(indices, "gather"), dimension_numbers
+        self._no_batching(dn, "gather")
+        shape = tuple(eqn.outvars[0].aval.shape)
+        batch_dims = [d for d in range(len(shape)) if d not in dn.offset_dims]
+        window = [d for d in range(operand.ndim) if d not in dn.collapsed_slice_dims]
+        drop = "FILL_OR_DROP" in str(mode)
+        fill = np.asarray(
+            np.nan if fill_value is None and jnp.issubdtype(eqn.outvars[0].aval.dtype, jnp.floating) else (fill_value or 0),
+            eqn.outvars[0].aval.dtype,
+        )[()]
+        out = obj(shape)
+        for o in np.ndindex(shape):
+            vec = idx[tuple(o[d] for d in batch_dims)]
+            start = [0] * operand.ndim
+            for k, od in enumerate(dn.start_index_map):
+                start[od] = int(vec[k])
+            if drop and any(not 0 <= start[d] <= operand.shape[d] - slice_sizes[d] for d in range(operand.ndim)):
+                out[o] = fill
+                continue
+            start = [int(np.clip(start[d], 0, operand.shape[d] - slice_sizes[d])) for d in range(operand.ndim)]
+            for j, od in enumerate(window):
+                start[od] += o[dn.offset_dims[j]]
+            out[o] = operand[tuple(start)]
+        return [out]
+
+    def _scatter_rule(self, eqn, ins, combine, name, *, dimension_numbers, mode, **_):
+        operand, indices, updates = ins
+        idx, dn = self._constant_indices(indices, name), dimension_numbers
+        self._no_batching(dn, name)
+        out = operand.copy()
+        scatter_dims = [d for d in range(updates.ndim) if d not in dn.update_window_dims]
+        window = [d for d in range(operand.ndim) if d not in dn.inserted_window_dims]
+        size = [1] * operand.ndim
+        for j, od in enumerate(window):
+            size[od] = updates.shape[dn.update_window_dims[j]]
+        clip = "CLIP" in str(mode)
+        for u in np.ndindex(updates.shape):
+            vec = idx[tuple(u[d] for d in scatter_dims)]
+            start = [0] * operand.ndim
+            for k, od in enumerate(dn.scatter_dims_to_operand_dims):
+                start[od] = int(vec[k])
+            if clip:
+                start = [int(np.clip(start[d], 0, operand.shape[d] - size[d])) for d in range(operand.ndim)]
+            elif any(not 0 <= start[d] <= operand.shape[d] - size[d] for d in range(operand.ndim)):
+                continue  # out of bounds: dropped
+            for j, od in enumerate(window):
+                start[od] += u[dn.update_window_dims[j]]
+            t = tuple(start)
+            out[t] = updates[u] if combine is None else self.bind(combine, out[t], updates[u])
+        return [out]
+
+    def _scatter(self, eqn, ins, **params):
+        return self._scatter_rule(eqn, ins, None, "scatter", **params)
+
+    def _scatter_add(self, eqn, ins, **params):
+        return self._scatter_rule(eqn, ins, lax.add_p, "scatter-add", **params)
+
+    def _scatter_mul(self, eqn, ins, **params):
+        return self._scatter_rule(eqn, ins, lax.mul_p, "scatter-mul", **params)
+
     # -- reductions and products -----------------------------------------------------------------------------------
     def _fold(self, prim, values):
         acc = values[0]
@@ -391,7 +465,12 @@ class LaneEvaluator:
         return [out.reshape(batch_shape + m_shape + n_shape)]
 
     # -- control flow ----------------------------------------------------------------------------------------------
-    def _sub(self, j):
+    def eval_sub(self, j, args: Sequence[np.ndarray]) -> list[np.ndarray]:
+        """Evaluate a nested jaxpr (a ClosedJaxpr or an open Jaxpr) on ``args``."""
+        body, consts = self._sub(j)
+        return self.eval_jaxpr(body, consts, args)
+
+    def _sub(self, j) -> tuple[jcore.Jaxpr, list[np.ndarray]]:
         """(jaxpr, its constants as elements) of a ClosedJaxpr or an open Jaxpr."""
         return (j.jaxpr, [self.explode(c) for c in j.consts]) if isinstance(j, jcore.ClosedJaxpr) else (j, [])
 
@@ -427,8 +506,8 @@ class LaneEvaluator:
     def _cond(self, eqn, ins, *, branches, **_):
         index, ops = ins[0][()], ins[1:]
         if not is_lane(index):
-            return self.eval_jaxpr(*self._sub(branches[int(np.clip(int(index), 0, len(branches) - 1))]), ops)
-        outs = [self.eval_jaxpr(*self._sub(b), ops) for b in branches]
+            return self.eval_sub(branches[int(np.clip(int(index), 0, len(branches) - 1))], ops)
+        outs = [self.eval_sub(b, ops) for b in branches]
         result = outs[0]
         for k, branch in enumerate(outs[1:], start=1):
             hit = self.bind(lax.eq_p, index, np.asarray(k, index.dtype))
@@ -549,7 +628,7 @@ def scan_as_lanes(step: Callable, carry0, xs):
     x_flat = [w[:, k] for w in x_words for k in range(w.shape[1])]
     flat, _ = lax.scan(body, flat0, x_flat)
     arrays = unflat_lanes(flat, c_shapes)
-    return treedef.unflatten([ev.implode(a, av) for a, av in zip(arrays, c_avals, strict=True)])
+    return jax.tree.unflatten(treedef, [ev.implode(a, av) for a, av in zip(arrays, c_avals, strict=True)])
 
 
 def _words(x):
