@@ -273,21 +273,8 @@ class LoopSettings:
         """How many leading features form the object's outline polygon (None: all of them, in boundary order)."""
         return self.n_vertices if self.feature_kind == FeatureKind.TEXTURE else None
 
-    def __post_init__(self):
-        for name, cls in _ENUM_FIELDS.items():
-            object.__setattr__(self, name, _as_enum(name, cls, getattr(self, name)))
-        if isinstance(self.mode, str) and not isinstance(self.mode, RectifierMode):
-            object.__setattr__(self, "mode", RectifierMode.parse(self.mode))
-        else:
-            object.__setattr__(self, "mode", RectifierMode(self.mode))
-        if self.backend not in plant_names():
-            raise ValueError(f"unknown backend {self.backend!r}; choose one of {plant_names()}")
-        for name in ("n_frames", "substeps"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)!r}")
-        for name in ("record_every", "calibration_views", "degenerate_grace", "pull_grace", "max_gap_frames"):
-            if int(getattr(self, name)) < 0:
-                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+    def _check_frame_kernel(self) -> None:
+        """A frame kernel other than "xla" runs the ideal, summary-only loop with the closed forms ("auto": "fused")."""
         if self.frame_kernel != FrameKernel.XLA:
             culprit = [
                 why
@@ -306,6 +293,23 @@ class LoopSettings:
                 )
             if self.vision_kernels == KernelStyle.AUTO:  # the closed forms, on every platform
                 object.__setattr__(self, "vision_kernels", KernelStyle.FUSED)
+
+    def __post_init__(self):
+        for name, cls in _ENUM_FIELDS.items():
+            object.__setattr__(self, name, _as_enum(name, cls, getattr(self, name)))
+        if isinstance(self.mode, str) and not isinstance(self.mode, RectifierMode):
+            object.__setattr__(self, "mode", RectifierMode.parse(self.mode))
+        else:
+            object.__setattr__(self, "mode", RectifierMode(self.mode))
+        if self.backend not in plant_names():
+            raise ValueError(f"unknown backend {self.backend!r}; choose one of {plant_names()}")
+        for name in ("n_frames", "substeps"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)!r}")
+        for name in ("record_every", "calibration_views", "degenerate_grace", "pull_grace", "max_gap_frames"):
+            if int(getattr(self, name)) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        self._check_frame_kernel()
         if self.mjx_support not in ("corners", "distributed"):
             raise ValueError(f"unknown mjx_support {self.mjx_support!r}; choose one of ['corners', 'distributed']")
         if int(self.mjx_support_grid) < 2:
