@@ -42,9 +42,9 @@ import jax.numpy as jnp
 import numpy as np
 from pushvs_jax import estimate_homography
 from pushvs_jax.loop import batched_rollout, loop_start
-from pushvs_jax.study.build import params_for_rows, params_from_config, settings_from_config
+from pushvs_jax.study.build import settings_from_config
 from pushvs_jax.study.config import load_config
-from pushvs_jax.study.sweep import design
+from pushvs_jax.study.sweep import design_batch
 from pushvs_jax.tools.bench import timed
 from pushvs_jax.vision.kernels import active_kernels, kernel_style
 
@@ -249,9 +249,7 @@ def main() -> None:
     args = ap.parse_args()
 
     cfg = load_config(args.config, args.set)
-    keys, values, case_idx = design(cfg)
-    rows = np.arange(args.batch) % len(case_idx)
-    p = jax.device_put(params_for_rows(cfg, params_from_config(cfg), keys, values, case_idx, rows))
+    p = jax.device_put(design_batch(cfg, args.batch))
     settings = settings_from_config(cfg, record=False)
     dev = jax.devices()[0]
     print(f"device: {dev.device_kind} ({dev.platform}); jax {jax.__version__}; config {args.config} {' '.join(args.set)}")

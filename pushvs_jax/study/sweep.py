@@ -55,7 +55,7 @@ import jax
 import numpy as np
 from tqdm import tqdm
 
-from ..loop import LoopSettings, batched_rollout
+from ..loop import LoopSettings, RolloutParams, batched_rollout
 from ..loop.kept import compile_batched
 from ..runtime import Stalled, call_with_limit, heartbeat
 from .build import params_for_rows, params_from_config, settings_from_config
@@ -85,6 +85,7 @@ __all__ = [
     "check_chunk",
     "check_writable",
     "design",
+    "design_batch",
     "global_mesh",
     "load_results",
     "load_study",
@@ -259,6 +260,13 @@ COMPILE_LIMIT_S = 1800.0  # the compile (20-60 s as a rule) has stalled after th
 class ChunkStalled(Stalled):
     """A chunk (or the compile) made no progress within its limit; the finished chunks are kept."""
 
+
+
+def design_batch(cfg: Config, batch: int) -> RolloutParams:
+    """RolloutParams for ``batch`` rows of the config's design, cycled from its first (for benchmarks: a batch of
+    any size with the design's cases and values)."""
+    keys, values, case_idx = design(cfg)
+    return params_for_rows(cfg, params_from_config(cfg), keys, values, case_idx, np.arange(batch) % len(case_idx))
 
 def stall_limit_s(expected_s: float, factor: float | None = STALL_FACTOR, min_s: float = STALL_MIN_S) -> float | None:
     """The time after which a chunk expected to take ``expected_s`` counts as stalled (None: no limit)."""
