@@ -261,12 +261,12 @@ class ChunkStalled(Stalled):
     """A chunk (or the compile) made no progress within its limit; the finished chunks are kept."""
 
 
-
 def design_batch(cfg: Config, batch: int) -> RolloutParams:
     """RolloutParams for ``batch`` rows of the config's design, cycled from its first (for benchmarks: a batch of
     any size with the design's cases and values)."""
     keys, values, case_idx = design(cfg)
     return params_for_rows(cfg, params_from_config(cfg), keys, values, case_idx, np.arange(batch) % len(case_idx))
+
 
 def stall_limit_s(expected_s: float, factor: float | None = STALL_FACTOR, min_s: float = STALL_MIN_S) -> float | None:
     """The time after which a chunk expected to take ``expected_s`` counts as stalled (None: no limit)."""
