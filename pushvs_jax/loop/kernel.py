@@ -103,6 +103,8 @@ def pallas_frames(step: Callable, carry0, keys):
 
     For one rollout (no batch axis), as ``loop.rollout`` traces it; ``keys``: (n_frames, 2) uint32, one per frame.
     """
+    if is_key(jax.typeof(keys)):
+        keys = jax.random.key_data(keys)
     closed = jax.make_jaxpr(step)(carry0, keys[0])
     dynamic = [i for i, c in enumerate(closed.consts) if is_traced(c)]
     dyn_consts = [closed.consts[i] for i in dynamic]

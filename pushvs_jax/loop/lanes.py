@@ -44,10 +44,6 @@ ELEMENTWISE = frozenset({
 IDENTITY = frozenset({
     "stop_gradient", "optimization_barrier", "sharding_constraint", "reshard", "mesh_cast", "random_wrap", "random_unwrap",
 })  # fmt: skip
-_REDUCERS = {
-    "reduce_sum": lax.add_p, "reduce_prod": lax.mul_p, "reduce_max": lax.max_p, "reduce_min": lax.min_p,
-    "reduce_and": lax.and_p, "reduce_or": lax.or_p, "reduce_xor": lax.xor_p,
-}  # fmt: skip
 _CALL_PARAMS = ("jaxpr", "call_jaxpr", "fun_jaxpr")  # jit, custom_jvp / custom_vjp, checkpoint
 
 _THREEFRY_ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))
@@ -160,9 +156,6 @@ class LaneEvaluator:
         return jax.random.wrap_key_data(out) if is_key(aval) else out
 
     # -- the interpreter -------------------------------------------------------------------------------------------
-    def eval_closed(self, closed: jcore.ClosedJaxpr, args: Sequence[np.ndarray]) -> list[np.ndarray]:
-        return self.eval_jaxpr(closed.jaxpr, [self.explode(c) for c in closed.consts], args)
-
     def eval_jaxpr(self, jaxpr: jcore.Jaxpr, consts: Sequence[np.ndarray], args: Sequence[np.ndarray]) -> list[np.ndarray]:
         env: dict = {}
 
@@ -408,11 +401,26 @@ class LaneEvaluator:
             out[idx] = self._fold(prim, list(moved[idx]))
         return [out]
 
-    def __getattr__(self, name):  # reduce_sum, reduce_max, ... share one rule
-        if name.startswith("_reduce_") and name[1:] in _REDUCERS:
-            prim = _REDUCERS[name[1:]]
-            return lambda eqn, ins, *, axes, **_: self._reduce(eqn, ins, tuple(axes), prim)
-        raise AttributeError(name)
+    def _reduce_sum(self, eqn, ins, *, axes, **_):
+        return self._reduce(eqn, ins, tuple(axes), lax.add_p)
+
+    def _reduce_prod(self, eqn, ins, *, axes, **_):
+        return self._reduce(eqn, ins, tuple(axes), lax.mul_p)
+
+    def _reduce_max(self, eqn, ins, *, axes, **_):
+        return self._reduce(eqn, ins, tuple(axes), lax.max_p)
+
+    def _reduce_min(self, eqn, ins, *, axes, **_):
+        return self._reduce(eqn, ins, tuple(axes), lax.min_p)
+
+    def _reduce_and(self, eqn, ins, *, axes, **_):
+        return self._reduce(eqn, ins, tuple(axes), lax.and_p)
+
+    def _reduce_or(self, eqn, ins, *, axes, **_):
+        return self._reduce(eqn, ins, tuple(axes), lax.or_p)
+
+    def _reduce_xor(self, eqn, ins, *, axes, **_):
+        return self._reduce(eqn, ins, tuple(axes), lax.xor_p)
 
     def _arg(self, eqn, ins, axes, index_dtype, better):
         x = ins[0]
