@@ -39,7 +39,7 @@ ELEMENTWISE = frozenset({
     "is_finite", "nextafter", "shift_left", "shift_right_logical", "shift_right_arithmetic", "population_count",
     "clz", "exp", "exp2", "log", "log1p", "expm1", "sqrt", "rsqrt", "cbrt", "sin", "cos", "tan", "asin", "acos",
     "atan", "atan2", "sinh", "cosh", "tanh", "asinh", "acosh", "atanh", "logistic", "erf", "erfc", "erf_inv",
-    "pow", "convert_element_type", "bitcast_convert_type", "copy", "copy_p", "reduce_precision",
+    "pow", "convert_element_type", "bitcast_convert_type", "copy", "copy_p", "reduce_precision", "add_any",
 })  # fmt: skip
 IDENTITY = frozenset({
     "stop_gradient", "optimization_barrier", "sharding_constraint", "reshard", "mesh_cast", "random_wrap", "random_unwrap",
