@@ -101,7 +101,8 @@ def test_lane_rules_match_the_primitives():
         h = jnp.max(m, axis=0), jnp.any(m > 1.0), jnp.prod(m[0]), m[:, 0]
         k = jnp.concatenate([m.T.reshape(-1), jnp.flip(m, 1)[0]]), jnp.stack([m[0], m[1]], axis=1)
         s = m.at[1, 2].add(3.0).at[:, 0].set(v[:3]).at[0, :2].multiply(2.0), m[jnp.array([2, 0])], m[-1, ::2]  # scatters, gathers
-        return a, b, c, d, *e, g, *h, *k, *s
+        j = jax.jacfwd(lambda x: jnp.sin(x) * x @ m.T)(m[0])  # add_any: how forward mode sums tangents
+        return a, b, c, d, *e, g, *h, *k, *s, j
 
     want = [np.asarray(x) for x in jax.jit(f)(m, v, i)]
     got = _eval_eagerly(f, m, v, i)
