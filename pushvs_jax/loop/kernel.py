@@ -109,10 +109,10 @@ def pallas_frames(step: Callable, carry0, keys):
     dynamic = [i for i, c in enumerate(closed.consts) if is_traced(c)]
     dyn_consts = [closed.consts[i] for i in dynamic]
     leaves, treedef = jax.tree.flatten(carry0)
-    c_avals = [jax.typeof(x) for x in leaves]
-    k_avals = [jax.typeof(c) for c in dyn_consts]
-    _check_words(lane_dtypes(c_avals), "carry")
-    _check_words(lane_dtypes(k_avals), "frame's constants")
+    carry_avals = [jax.typeof(x) for x in leaves]
+    const_avals = [jax.typeof(c) for c in dyn_consts]
+    _check_words(lane_dtypes(carry_avals), "carry")
+    _check_words(lane_dtypes(const_avals), "frame's constants")
 
     @jax.custom_batching.custom_vmap
     def frames(consts, carry, ks):
@@ -135,13 +135,13 @@ def pallas_frames(step: Callable, carry0, keys):
         consts = [batch(x, b) for x, b in zip(consts, in_batched[0], strict=True)]
         carry = [batch(x, b) for x, b in zip(carry, in_batched[1], strict=True)]
         ks = batch(ks, in_batched[2])
-        out = _kernel_call(closed, dynamic, k_avals, c_avals, consts, carry, ks, axis_size)
+        out = _kernel_call(closed, dynamic, const_avals, carry_avals, consts, carry, ks, axis_size)
         return out, [True] * len(out)
 
     return jax.tree.unflatten(treedef, frames(dyn_consts, leaves, keys))
 
 
-def _kernel_call(closed, dynamic, k_avals, c_avals, consts, carry, ks, batch: int) -> list:
+def _kernel_call(closed, dynamic, const_avals, carry_avals, consts, carry, ks, batch: int) -> list:
     from jax.experimental import pallas as pl
 
     block, warps = _block()
@@ -158,10 +158,10 @@ def _kernel_call(closed, dynamic, k_avals, c_avals, consts, carry, ks, batch: in
 
     c_rows, s_rows = pad(rows(consts)), pad(rows(carry))
     k_rows = pad(jnp.reshape(jnp.moveaxis(lax.bitcast_convert_type(ks, jnp.int32), 0, -1), (2 * n_frames, batch)))
-    k_shapes, k_dtypes = lane_shapes(k_avals), lane_dtypes(k_avals)
-    s_shapes, s_dtypes = lane_shapes(c_avals), lane_dtypes(c_avals)
-    k_flat_dtypes = [d for s, d in zip(k_shapes, k_dtypes, strict=True) for _ in range(math.prod(s))]
-    s_flat_dtypes = [d for s, d in zip(s_shapes, s_dtypes, strict=True) for _ in range(math.prod(s))]
+    const_shapes, const_dtypes = lane_shapes(const_avals), lane_dtypes(const_avals)
+    carry_shapes, carry_dtypes = lane_shapes(carry_avals), lane_dtypes(carry_avals)
+    const_flat_dtypes = [d for s, d in zip(const_shapes, const_dtypes, strict=True) for _ in range(math.prod(s))]
+    carry_flat_dtypes = [d for s, d in zip(carry_shapes, carry_dtypes, strict=True) for _ in range(math.prod(s))]
     folded = {i: c for i, c in enumerate(closed.consts) if i not in set(dynamic)}
 
     def kernel(c_ref, s_ref, k_ref, o_ref):
@@ -169,17 +169,17 @@ def _kernel_call(closed, dynamic, k_avals, c_avals, consts, carry, ks, batch: in
         folded_els = {i: ev.explode(c) for i, c in folded.items()}
 
         def body(t, flat):
-            dyn = unflat_lanes([_word_to_lane(c_ref[r, :], d) for r, d in enumerate(k_flat_dtypes)], k_shapes)
+            dyn = unflat_lanes([_word_to_lane(c_ref[r, :], d) for r, d in enumerate(const_flat_dtypes)], const_shapes)
             consts_els, it = [], iter(dyn)
             for i in range(len(closed.consts)):
                 consts_els.append(folded_els[i] if i in folded_els else next(it))
             key = unflat_lanes([lax.bitcast_convert_type(k_ref[2 * t + w, :], jnp.uint32) for w in (0, 1)], [(2,)])[0]
-            outs = ev.eval_jaxpr(closed.jaxpr, consts_els, [*unflat_lanes(list(flat), s_shapes), key])
-            return tuple(ev.lane(e, d) for e, d in zip(flat_lanes(outs), s_flat_dtypes, strict=True))
+            outs = ev.eval_jaxpr(closed.jaxpr, consts_els, [*unflat_lanes(list(flat), carry_shapes), key])
+            return tuple(ev.lane(e, d) for e, d in zip(flat_lanes(outs), carry_flat_dtypes, strict=True))
 
-        flat0 = tuple(_word_to_lane(s_ref[r, :], d) for r, d in enumerate(s_flat_dtypes))
+        flat0 = tuple(_word_to_lane(s_ref[r, :], d) for r, d in enumerate(carry_flat_dtypes))
         flat = lax.fori_loop(0, n_frames, body, flat0)
-        for r, (x, d) in enumerate(zip(flat, s_flat_dtypes, strict=True)):
+        for r, (x, d) in enumerate(zip(flat, carry_flat_dtypes, strict=True)):
             o_ref[r, :] = _lane_to_word(x, d)
 
     on_gpu = jax.devices()[0].platform == "gpu"
@@ -203,7 +203,7 @@ def _kernel_call(closed, dynamic, k_avals, c_avals, consts, carry, ks, batch: in
         compiler_params=compiler_params,
     )(c_rows, s_rows, k_rows)[:, :batch]
     result, r = [], 0
-    for aval, shape in zip(c_avals, s_shapes, strict=True):
+    for aval, shape in zip(carry_avals, carry_shapes, strict=True):
         n = math.prod(shape)
         result.append(_from_words(out[r : r + n], aval, batch))
         r += n
