@@ -28,7 +28,7 @@ import numpy as np
 from jax import lax
 from jax.extend import core as jcore
 
-from .lanes import LaneEvaluator, flat_lanes, is_key, is_traced, lane_dtypes, lane_shapes, unflat_lanes
+from .lanes import LaneEvaluator, flat_dtypes, flat_lanes, is_key, is_traced, key_words, lane_dtypes, lane_shapes, unflat_lanes
 
 # Rollouts a program instance owns, and the warps that run it (one rollout a thread at the default).  Part of
 # the compiled program (the compile cache keys on it); PUSHVS_PALLAS_BLOCK / PUSHVS_PALLAS_WARPS override them.
@@ -57,7 +57,7 @@ def _check_words(dtypes, what: str) -> None:
 
 def _to_words(x: jax.Array) -> jax.Array:
     """(batch, ...) of one of _WORD_DTYPES -> (n, batch) int32 rows."""
-    x = jax.random.key_data(x) if is_key(jax.typeof(x)) else x
+    x = key_words(x)
     x = jnp.reshape(x, (x.shape[0], -1))
     if x.dtype == jnp.bool_:
         w = x.astype(jnp.int32)
@@ -103,8 +103,7 @@ def pallas_frames(step: Callable, carry0, keys):
 
     For one rollout (no batch axis), as ``loop.rollout`` traces it; ``keys``: (n_frames, 2) uint32, one per frame.
     """
-    if is_key(jax.typeof(keys)):
-        keys = jax.random.key_data(keys)
+    keys = key_words(keys)
     closed = jax.make_jaxpr(step)(carry0, keys[0])
     dynamic = [i for i, c in enumerate(closed.consts) if is_traced(c)]
     dyn_consts = [closed.consts[i] for i in dynamic]
@@ -158,17 +157,16 @@ def _kernel_call(closed, dynamic, const_avals, carry_avals, consts, carry, ks, b
 
     c_rows, s_rows = pad(rows(consts)), pad(rows(carry))
     k_rows = pad(jnp.reshape(jnp.moveaxis(lax.bitcast_convert_type(ks, jnp.int32), 0, -1), (2 * n_frames, batch)))
-    const_shapes, const_dtypes = lane_shapes(const_avals), lane_dtypes(const_avals)
-    carry_shapes, carry_dtypes = lane_shapes(carry_avals), lane_dtypes(carry_avals)
-    const_flat_dtypes = [d for s, d in zip(const_shapes, const_dtypes, strict=True) for _ in range(math.prod(s))]
-    carry_flat_dtypes = [d for s, d in zip(carry_shapes, carry_dtypes, strict=True) for _ in range(math.prod(s))]
-    folded = {i: c for i, c in enumerate(closed.consts) if i not in set(dynamic)}
+    const_shapes, const_flat_dtypes = lane_shapes(const_avals), flat_dtypes(const_avals)
+    carry_shapes, carry_flat_dtypes = lane_shapes(carry_avals), flat_dtypes(carry_avals)
+    dynamic_set = set(dynamic)
+    folded = {i: c for i, c in enumerate(closed.consts) if i not in dynamic_set}
 
     def kernel(c_ref, s_ref, k_ref, o_ref):
         ev = LaneEvaluator((block,), roll_scans=True)
         folded_els = {i: ev.explode(c) for i, c in folded.items()}
 
-        def body(t, flat):
+        def body(t, flat):  # the constants are read in every frame: held in registers all along, they would spill
             dyn = unflat_lanes([_word_to_lane(c_ref[r, :], d) for r, d in enumerate(const_flat_dtypes)], const_shapes)
             consts_els, it = [], iter(dyn)
             for i in range(len(closed.consts)):

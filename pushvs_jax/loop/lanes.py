@@ -493,7 +493,7 @@ class LaneEvaluator:
         n_ys = len(eqn.outvars) - num_carry
         if self.roll_scans and not xs and not n_ys:
             shapes = [c.shape for c in carry]
-            dtypes = [np.dtype(v.aval.dtype) for v in body.invars[num_consts:] for _ in range(math.prod(v.aval.shape))]
+            dtypes = flat_dtypes([v.aval for v in body.invars[num_consts:]])
 
             def step(i, flat):
                 outs = self.eval_jaxpr(body, closed_consts, list(consts) + unflat_lanes(list(flat), shapes))
@@ -619,19 +619,16 @@ def scan_as_lanes(step: Callable, carry0, xs):
     ev = LaneEvaluator(())
     leaves, treedef = jax.tree.flatten(carry0)
     c_avals = [jax.typeof(x) for x in leaves]
-    c_shapes, c_dtypes = lane_shapes(c_avals), lane_dtypes(c_avals)
+    c_shapes, c_dtypes = lane_shapes(c_avals), flat_dtypes(c_avals)
     consts = [ev.explode(c) for c in closed.consts]
-    x_words = [jnp.reshape(_words(x), (x.shape[0], -1)) for x in jax.tree.leaves(xs)]
-    x_shapes = [tuple(_words(x).shape[1:]) for x in jax.tree.leaves(xs)]
-    flat0 = [
-        ev.lane(e, d)
-        for e, d in zip(flat_lanes([ev.explode(x) for x in leaves]), _expand_dtypes(c_shapes, c_dtypes), strict=True)
-    ]
+    x_words = [jnp.reshape(key_words(x), (x.shape[0], -1)) for x in jax.tree.leaves(xs)]
+    x_shapes = [tuple(key_words(x).shape[1:]) for x in jax.tree.leaves(xs)]
+    flat0 = [ev.lane(e, d) for e, d in zip(flat_lanes([ev.explode(x) for x in leaves]), c_dtypes, strict=True)]
 
     def body(flat, x_flat):
         args = unflat_lanes(flat, c_shapes) + unflat_lanes(x_flat, x_shapes)
         outs = ev.eval_jaxpr(closed.jaxpr, consts, args)
-        return [ev.lane(e, d) for e, d in zip(flat_lanes(outs), _expand_dtypes(c_shapes, c_dtypes), strict=True)], None
+        return [ev.lane(e, d) for e, d in zip(flat_lanes(outs), c_dtypes, strict=True)], None
 
     x_flat = [w[:, k] for w in x_words for k in range(w.shape[1])]
     flat, _ = lax.scan(body, flat0, x_flat)
@@ -639,9 +636,11 @@ def scan_as_lanes(step: Callable, carry0, xs):
     return jax.tree.unflatten(treedef, [ev.implode(a, av) for a, av in zip(arrays, c_avals, strict=True)])
 
 
-def _words(x):
+def key_words(x):
+    """``x``, a key array as its uint32 words (trailing axis of 2)."""
     return jax.random.key_data(x) if is_key(jax.typeof(x)) else x
 
 
-def _expand_dtypes(shapes, dtypes) -> list:
-    return [d for s, d in zip(shapes, dtypes, strict=True) for _ in range(math.prod(s))]
+def flat_dtypes(avals) -> list:
+    """The dtype of every element of ``avals``, in the order of :func:`flat_lanes` (a key: two uint32 words)."""
+    return [d for s, d in zip(lane_shapes(avals), lane_dtypes(avals), strict=True) for _ in range(math.prod(s))]
