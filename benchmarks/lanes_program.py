@@ -61,7 +61,9 @@ def main() -> None:
     cfg = load_config(args.config, ["run.vision_kernels=fused", f"run.horizon_s={args.horizon_s}"])
     p = design_batch(cfg, args.batch)
     base = settings_from_config(cfg, record=False)
-    print(f"device: {jax.devices()[0].device_kind}; jax {jax.__version__}; {args.config}, batch {args.batch}, {base.n_frames} frames")
+    print(
+        f"device: {jax.devices()[0].device_kind}; jax {jax.__version__}; {args.config}, batch {args.batch}, {base.n_frames} frames"
+    )
     for kernel in ("xla", "lanes"):
         s = dataclasses.replace(base, frame_kernel=kernel)
         t0 = time.perf_counter()
