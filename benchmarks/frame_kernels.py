@@ -8,7 +8,8 @@ For each kernel: the compile (``lower().compile()``, no compile cache), the medi
 summary back on the host), control steps per second (rollout-frames per second, as ``pushvs bench`` counts
 them); then, against the first kernel, every summary field: the largest difference of a float field (equal infinities,
 and NaN where both are NaN, count as equal) and the number of rollouts that differ in an integer or boolean field (outcome,
-failure, phase).  ``--batch`` rows of the config's design, cycled.
+failure, phase).  ``--batch`` rows of the config's design, cycled.  ``--trace-only`` only traces and lowers each
+kernel's rollout: whether a setting goes through the lane evaluator (an unknown primitive is an error naming it).
 """
 
 from __future__ import annotations
@@ -34,6 +35,9 @@ def main() -> None:
     ap.add_argument("--horizon-s", type=float, default=10.0)
     ap.add_argument("--kernels", nargs="+", default=["xla", "lanes", "pallas"])
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument(
+        "--trace-only", action="store_true", help="only trace and lower each kernel's rollout (a check that it traces)"
+    )
     args = ap.parse_args()
 
     cfg = load_config(args.config, [*args.set, f"run.horizon_s={args.horizon_s}"])
@@ -47,6 +51,11 @@ def main() -> None:
     summaries = {}
     for kernel in args.kernels:
         settings = dataclasses.replace(base, frame_kernel=kernel)
+        if args.trace_only:
+            t0 = time.perf_counter()
+            batched_rollout(settings).lower(p)
+            print(f"{kernel:8s} traced and lowered in {time.perf_counter() - t0:.1f} s", flush=True)
+            continue
         t0 = time.perf_counter()
         compiled = batched_rollout(settings).lower(p).compile()
         t_compile = time.perf_counter() - t0
@@ -57,6 +66,8 @@ def main() -> None:
             flush=True,
         )
         summaries[kernel] = out
+    if args.trace_only:
+        return
     ref_name = args.kernels[0]
     ref = summaries[ref_name]
     for kernel in args.kernels[1:]:
