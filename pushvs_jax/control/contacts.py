@@ -188,6 +188,35 @@ def _rear_point(n, c, d, e, s):
     return jnp.asarray(s)[..., None] * e + best_t[..., None] * d, best_i, best_n
 
 
+class _RearEdge(NamedTuple):
+    """One edge's terms of :func:`_rear_point` that do not depend on the offset, over a vector of directions."""
+
+    ne: jax.Array  # n_k . e
+    rear: jax.Array  # the edge faces backwards: n_k . d < -_REAR_TOL
+    den: jax.Array  # n_k . d where it does, else -1
+    margin: jax.Array  # the cone margin of a contact on it: (-n_k) . d - cos(atan mu_c)
+
+    @classmethod
+    def of(cls, n_k, d, e, cos_cone) -> _RearEdge:
+        nd = n_k[0] * d[..., 0] + n_k[1] * d[..., 1]  # as in _rear_point
+        rear = nd < -_REAR_TOL
+        margin = (-n_k[0]) * d[..., 0] + (-n_k[1]) * d[..., 1] - cos_cone  # _dot2(-n_k, d) - cos_cone
+        return cls(ne=n_k[0] * e[..., 0] + n_k[1] * e[..., 1], rear=rear, den=jnp.where(rear, nd, -1.0), margin=margin)
+
+
+def _rear_hit(edges: list[_RearEdge], c, d, e, s):
+    """``_rear_point``'s entry point (..., 2) at offsets ``s``, with the cone margin of its edge instead of the
+    edge and its normal: the same running maximum over the edges, the edges' terms computed beforehand."""
+    best_t = jnp.full(jnp.shape(s), -jnp.inf, c.dtype)
+    best_m = edges[0].margin
+    for k, edge in enumerate(edges):
+        b = jnp.where(edge.rear, (c[k] - s * edge.ne) / edge.den, -jnp.inf)
+        take = b > best_t
+        best_t = jnp.where(take, b, best_t)
+        best_m = jnp.where(take, edge.margin, best_m)
+    return jnp.stack([s * e[..., 0] + best_t * d[..., 0], s * e[..., 1] + best_t * d[..., 1]], axis=-1), best_m
+
+
 def _nearest_vertex_sq(polygon, *points):
     """The squared distance (...) from the nearest of ``points`` (each (..., 2)) to its nearest vertex, as a
     running minimum (see _rear_point)."""
@@ -403,12 +432,19 @@ def cone_margins(polygon, deltas, mu_c, w=None, width_fraction=0.5, vertex_clear
     cos_cone = 1.0 / jnp.sqrt(1.0 + mu_c * mu_c)
     clearance = vertex_clearance * jnp.max(jnp.linalg.norm(polygon, axis=-1))
 
+    # What the candidates' loop needs of each edge k depends on the direction alone, so it is computed once
+    # here, not once per candidate offset (on a 2-core CPU the search's margins took 2.3x less time;
+    # docs/performance.md, "The direction search at the start"): n_k.d and n_k.e, whether the edge faces
+    # backwards, and the cone margin of a contact on it, (-n_k).d - cos(atan mu_c), which is
+    # ``_dot2(-n_k, d) - cos_cone`` as the mapped form computes it from the chosen normal.
+    edges = [_RearEdge.of(n[k], d, e, cos_cone) for k in range(n.shape[0])]
+
     def step(k, best):
         grid_w = W * (jnp.asarray(k - 1).astype(polygon.dtype) + 0.5) / n_candidates
         wk = jnp.where(k == 0, w_des, grid_w)
-        pL, _, nL = _rear_point(n, c, d, e, -wk)
-        pR, _, nR = _rear_point(n, c, d, e, wk)
-        pair = jnp.minimum(_dot2(nL, d) - cos_cone, _dot2(nR, d) - cos_cone)
+        pL, mL = _rear_hit(edges, c, d, e, -wk)
+        pR, mR = _rear_hit(edges, c, d, e, wk)
+        pair = jnp.minimum(mL, mR)
         clear = (jnp.sqrt(_nearest_vertex_sq(polygon, pL, pR)) >= clearance) & (wk > 0) & (wk < W)
         return jnp.maximum(best, jnp.where(clear, pair, -4.0))
 
