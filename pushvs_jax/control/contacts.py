@@ -56,7 +56,7 @@ import numpy as np
 
 from .._checks import concrete, scalar
 from ..geometry import box_corners, direction, motion_frame, wrap
-from ..vision.kernels import fused, traced_once
+from ..vision.kernels import traced_once
 
 __all__ = [
     "OffsetCandidates",
@@ -449,12 +449,7 @@ def cone_margins(polygon, deltas, mu_c, w=None, width_fraction=0.5, vertex_clear
         return jnp.maximum(best, jnp.where(clear, pair, -4.0))
 
     start = jnp.full(deltas.shape, -jnp.inf, polygon.dtype)
-    # Under the fused kernel styles (a GPU's) the offsets' loop is unrolled, so that XLA makes the whole search
-    # one kernel that reads each direction's terms once: as a loop, each of its 34 trips was a kernel that read
-    # them all from memory again (on an H100 the 306 trips of (22)'s 9 blocks were 88 % of a rollout's start;
-    # docs/performance.md, "The direction search at the start").  The same operations, the same values.  On a
-    # CPU the loop stays: XLA:CPU runs it as fast and compiles it in a fraction of the time.
-    return jax.lax.fori_loop(0, 1 + int(n_candidates), step, start, unroll=True if fused() else None)
+    return jax.lax.fori_loop(0, 1 + int(n_candidates), step, start)
 
 
 # --------------------------------------------------------------------------
