@@ -432,11 +432,11 @@ def cone_margins(polygon, deltas, mu_c, w=None, width_fraction=0.5, vertex_clear
     cos_cone = 1.0 / jnp.sqrt(1.0 + mu_c * mu_c)
     clearance = vertex_clearance * jnp.max(jnp.linalg.norm(polygon, axis=-1))
 
-    # What the candidates' loop needs of each edge k depends on the direction alone, so it is computed once
-    # here, not once per candidate offset (on a 2-core CPU the search's margins took 2.3x less time;
-    # docs/performance.md, "The direction search at the start"): n_k.d and n_k.e, whether the edge faces
-    # backwards, and the cone margin of a contact on it, (-n_k).d - cos(atan mu_c), which is
-    # ``_dot2(-n_k, d) - cos_cone`` as the mapped form computes it from the chosen normal.
+    # What the candidates' loop needs of each edge k depends on the direction alone, so it is computed once here,
+    # not once per candidate offset: n_k.d and n_k.e, whether the edge faces backwards, and the cone margin of a
+    # contact on it, (-n_k).d - cos(atan mu_c), which is ``_dot2(-n_k, d) - cos_cone`` as the mapped form computes
+    # it from the chosen normal.  On a 2-core CPU 2.2x less time; on a GPU the loop's passes over memory are the
+    # cost, not its arithmetic (BENCHMARKS.md, "the start's direction search").
     edges = [_RearEdge.of(n[k], d, e, cos_cone) for k in range(n.shape[0])]
 
     def step(k, best):
