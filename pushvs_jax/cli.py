@@ -11,6 +11,7 @@ import logging
 import math
 import os
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -186,8 +187,10 @@ def _run(args) -> int:
         print(f"results: pushvs_jax.load_results({str(out / args.variant[0])!r}) (one per variant directory)")
         LOG.info(f"figures skipped (--variant: draw them with pushvs plot {out} once every variant has run)")
         return 0
+    t0 = time.perf_counter()
     for name, res in load_study(out).items():
         print("\n".join(_summary_lines(name, res)))
+    LOG.info(f"results loaded and summarised in {time.perf_counter() - t0:.1f} s")
     print(
         f"results: pushvs_jax.load_results({str(out)!r})"
         if not cfg.sweep.variants

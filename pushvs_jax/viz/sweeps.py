@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from collections.abc import Mapping
 from pathlib import Path
 from typing import NamedTuple
@@ -1178,10 +1179,13 @@ def plot_results(studies: dict, cfg, fig_dir, kind: str | None = None, log=print
     kind = kind or cfg.sweep.figures
     if kind not in _KINDS:
         raise ValueError(f"unknown figure kind {kind!r} (known: {', '.join(_KINDS)})")
+    t0 = time.perf_counter()
     with on_host():  # the figures' few eager JAX calls (the pushing points and margins of (23)-(26), a projection)
         figs, rows, maps = _KINDS[kind](studies, cfg)
     fig_dir = Path(fig_dir)
+    t1 = time.perf_counter()
     paths = save_all(figs, fig_dir)
+    t2 = time.perf_counter()
     rows = [{k: _json_safe(v) for k, v in r.items()} for r in rows]
     head, doc = _headline(kind, studies)
     made = f"Made by `pushvs plot {source}` from the saved results.\n\n" if source else ""
@@ -1195,6 +1199,7 @@ def plot_results(studies: dict, cfg, fig_dir, kind: str | None = None, log=print
         log(f"note: {LEGACY_NOTE}")
     log(
         f"figures: {', '.join(sorted({str(Path(p).with_suffix('')) for p in paths}))} (.png, .pdf); table: {fig_dir / 'summary.md'}"
+        f" (drawn in {t1 - t0:.1f} s, written in {t2 - t1:.1f} s)"
     )
     return {"figures": paths, "rows": rows, "kind": kind, "dir": str(fig_dir), "classes": maps}
 
