@@ -44,7 +44,9 @@ def write_figure(fig: Figure, out_dir, name: str) -> list[str]:
     paths = []
     # The layout (constrained, as a rule) is computed for the PNG and kept for the PDF: the positions are
     # fractions of the figure, the same at either resolution, and the second layout was a third of the time
-    # that a many-panel map took to write.
+    # that a many-panel map took to write.  The PDF is drawn with no layout engine at all, not a placeholder:
+    # matplotlib draws a figure that has an engine, whatever it is, once more before it prints it (the 10^6
+    # map's three figures: 8.7 -> 6.6 s in one process on the 2-core CPU, the files byte for byte the same).
     engine = fig.get_layout_engine()
     try:
         for ext in ("png", "pdf"):
@@ -52,7 +54,8 @@ def write_figure(fig: Figure, out_dir, name: str) -> list[str]:
             fig.savefig(p, dpi=PNG_DPI, facecolor="white", metadata=_metadata(ext))
             paths.append(p)
             if engine is not None:
-                fig.set_layout_engine("none")
+                with mpl.rc_context({"figure.autolayout": False, "figure.constrained_layout.use": False}):
+                    fig.set_layout_engine(None)  # None, not the engine these rc settings would name
     finally:
         if engine is not None:
             fig.set_layout_engine(engine)
