@@ -22,7 +22,7 @@ from pushvs_jax.control.contacts import (
     regular_polygon,
 )
 
-BOX = box_polygon()          # 1.0 m × 0.8 m, half-extents (0.5, 0.4)
+BOX = box_polygon()  # 1.0 m × 0.8 m, half-extents (0.5, 0.4)
 
 
 def test_box_polygon_and_normals():
@@ -36,9 +36,9 @@ def test_box_polygon_and_normals():
 def test_box_delta0_symmetric_and_feasible(mu):
     p = pushing_points(BOX, 0.0, mu)
     assert bool(p.feasible) and float(p.margin) > 0
-    np.testing.assert_allclose(p.points[:, 1], [-0.4, -0.4], atol=1e-15)   # on the rear face
+    np.testing.assert_allclose(p.points[:, 1], [-0.4, -0.4], atol=1e-15)  # on the rear face
     np.testing.assert_allclose(p.points[0, 0], -p.points[1, 0], atol=1e-15)  # symmetric
-    assert float(p.w) == pytest.approx(0.25)                                 # 0.5 · W, W = a
+    assert float(p.w) == pytest.approx(0.25)  # 0.5 · W, W = a
     np.testing.assert_allclose(p.r, [[-0.25, -0.4], [0.25, -0.4]], atol=1e-15)
     np.testing.assert_allclose(p.normals, [[0, 1], [0, 1]], atol=1e-15)
     assert float(p.margin) == pytest.approx(1 - 1 / math.sqrt(1 + mu * mu), rel=1e-9)
@@ -48,7 +48,7 @@ def test_box_delta0_symmetric_and_feasible(mu):
 def test_box_configured_offset_is_clipped():
     p = pushing_points(BOX, 0.0, 0.5, w=0.1)
     assert float(p.w) == pytest.approx(0.1)
-    p = pushing_points(BOX, 0.0, 0.5, w=5.0)         # clipped to W, then kept off the corner
+    p = pushing_points(BOX, 0.0, 0.5, w=5.0)  # clipped to W, then kept off the corner
     assert bool(p.feasible) and 0.4 < float(p.w) < 0.5 - 0.02 * math.hypot(0.5, 0.4) + 1e-12
 
 
@@ -64,7 +64,7 @@ def test_box_43deg_needs_mu_093():
     assert float(p.margin) == pytest.approx(math.cos(delta) - 1 / math.sqrt(1.25), abs=1e-12)
     p = pushing_points(BOX, delta, 0.95)
     assert bool(p.feasible)
-    assert p.edges.tolist() == [0, 0]                 # both on the y = −b face
+    assert p.edges.tolist() == [0, 0]  # both on the y = −b face
     # the centre line leaves the box through the bottom face only near G's
     # projection: the rear corner is at lateral offset a cos δ − b sin δ
     assert float(p.w) < 0.5 * math.cos(delta) - 0.4 * math.sin(delta)
@@ -97,7 +97,7 @@ def test_hexagon_pointy_rear_needs_tan30():
     assert float(p.margin) == pytest.approx(math.cos(math.pi / 6) - 1 / math.sqrt(1.25), abs=1e-12)
     p = pushing_points(hexa, 0.0, 0.7)
     assert bool(p.feasible)
-    assert p.edges[0] != p.edges[1]                        # one contact on each rear face
+    assert p.edges[0] != p.edges[1]  # one contact on each rear face
     np.testing.assert_allclose(p.points[0], p.points[1] * np.array([-1, 1]), atol=1e-14)
     np.testing.assert_allclose(p.normals[0] @ np.array([0, 1.0]), math.cos(math.pi / 6), atol=1e-12)
     # single-face intervals miss this pair (it straddles the rear vertex) ...
@@ -109,14 +109,14 @@ def test_hexagon_pointy_rear_needs_tan30():
 
 
 def test_hexagon_flat_rear_avoids_vertices():
-    hexa = regular_polygon(6, 1.0, rotation=0.0)           # rear face y = −√3/2, |x| ≤ 1/2
+    hexa = regular_polygon(6, 1.0, rotation=0.0)  # rear face y = −√3/2, |x| ≤ 1/2
     # lateral half-width W = 1 (vertices at x = ±1), desired w = 0.5 lands on a corner
     p = pushing_points(hexa, 0.0, 0.3)
     assert bool(p.feasible) and bool(p.clear)
     dist = np.min(np.linalg.norm(np.asarray(p.points)[:, None] - np.asarray(hexa)[None], axis=-1))
     assert dist >= 0.02 - 1e-12
     np.testing.assert_allclose(p.points[:, 1], [-math.sqrt(3) / 2] * 2, atol=1e-12)
-    assert 0.4 < float(p.w) < 0.5                          # closest clear feasible offset
+    assert 0.4 < float(p.w) < 0.5  # closest clear feasible offset
     # with enough friction a slanted face (60° off) is allowed and w = 0.5 is still a corner
     assert float(cone_margin(hexa, 0.0, 0.3)) == pytest.approx(1 - 1 / math.sqrt(1.09), abs=1e-12)
 
@@ -125,7 +125,7 @@ def test_rear_contact_line_entry():
     pt, i, n_in = rear_contact(BOX, 0.0, 0.1)
     np.testing.assert_allclose(pt, [0.1, -0.4], atol=1e-15)
     assert int(i) == 0
-    pt, i, _ = rear_contact(BOX, math.pi / 2, 0.1)     # moving along −x: rear face x = +a
+    pt, i, _ = rear_contact(BOX, math.pi / 2, 0.1)  # moving along −x: rear face x = +a
     assert int(i) == 1
     np.testing.assert_allclose(pt[0], 0.5, atol=1e-15)
 
@@ -193,9 +193,28 @@ def test_cone_margins_are_cone_margin_at_each_direction(dtype):
     # where each candidate and the clearance decide some directions' margins
     for name in ("irregular", "triangle"):
         poly = jnp.asarray(GRID_POLYGONS[name], dtype)
-        for kw in ({"w": 0.05}, {"w": 10.0}, {"w": 0.31, "n_candidates": 3, "vertex_clearance": 0.3}, {"n_candidates": 5, "vertex_clearance": 0.6}):
+        for kw in (
+            {"w": 0.05},
+            {"w": 10.0},
+            {"w": 0.31, "n_candidates": 3, "vertex_clearance": 0.3},
+            {"n_candidates": 5, "vertex_clearance": 0.6},
+        ):
             a = jax.vmap(lambda d: cone_margin(poly, d, 0.6, **kw))(grid)
             np.testing.assert_allclose(cone_margins(poly, grid, 0.6, **kw), a, rtol=0, atol=8 * eps, err_msg=f"{name} {kw}")
+
+
+def test_cone_margins_unrolled_is_the_loop_to_an_ulp():
+    # run.direction_search = "unrolled" writes the offsets' loop out: the same operations, the values to an ulp
+    # (XLA compiles the written-out loop as one program and may contract its products and sums differently)
+    grid = jnp.linspace(-jnp.pi, jnp.pi, 160, endpoint=False, dtype=jnp.float32)
+    for name in ("irregular", "triangle"):
+        poly = jnp.asarray(GRID_POLYGONS[name], jnp.float32)
+        loop = jax.jit(lambda P, g: cone_margins(P, g, 0.6, n_candidates=9))(poly, grid)
+        unrolled = jax.jit(lambda P, g: cone_margins(P, g, 0.6, n_candidates=9, unroll=True))(poly, grid)
+        assert float(jnp.min(loop)) < 0 < float(jnp.max(loop)), name
+        np.testing.assert_allclose(
+            np.asarray(unrolled), np.asarray(loop), rtol=0, atol=float(jnp.finfo(jnp.float32).eps), err_msg=name
+        )
 
 
 def test_cone_margins_input_validation():

@@ -287,3 +287,33 @@ def test_the_kernel_style_setting_reaches_the_traced_rollout():
 def test_out_of_range_settings_fail_at_construction(field, bad, why):
     with pytest.raises(ValueError, match=f"{field} must .*{why}"):
         loop.LoopSettings.paper(**{field: bad})
+
+
+def _scans(closed) -> list[tuple[int, int]]:
+    """(length, unroll) of every scan in a traced program, nested ones included."""
+    out = []
+
+    def walk(jaxpr):
+        for e in jaxpr.eqns:
+            if e.primitive.name == "scan":
+                out.append((e.params["length"], e.params["unroll"]))
+            for v in e.params.values():
+                for sub in v if isinstance(v, (tuple, list)) else (v,):
+                    inner = getattr(sub, "jaxpr", sub)
+                    if hasattr(inner, "eqns"):
+                        walk(inner)
+
+    walk(closed.jaxpr)
+    return out
+
+
+def test_direction_search_unrolled_writes_out_the_cone_offsets_loop():
+    # run.direction_search reaches eq. (22)'s search: "loop" keeps the 34 candidate offsets a loop, "unrolled"
+    # writes it out (control.cone_margins' values agree to an ulp: tests/test_contacts.py)
+    cfg = load_config("sweeps/million.toml")
+    p = jax.tree.map(lambda x: x[0], params_from_config(cfg))
+    offsets = 1 + 33  # the desired offset and the grid of cone_margins' default n_candidates
+    for key, unroll in (("loop", 1), ("unrolled", offsets)):
+        s = settings_from_config(load_config("sweeps/million.toml", [f"run.direction_search={key}"]), record=False)
+        scans = _scans(jax.make_jaxpr(lambda q, s=s: loop.loop_start(q, s).carry)(p))
+        assert (offsets, unroll) in scans, (key, scans)

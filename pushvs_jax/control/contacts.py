@@ -401,7 +401,9 @@ def cone_margin(polygon, delta, mu_c, w=None, width_fraction=0.5, vertex_clearan
     return jnp.max(jnp.where(C["clear"], C["pair"], -4.0))
 
 
-def cone_margins(polygon, deltas, mu_c, w=None, width_fraction=0.5, vertex_clearance=0.02, n_candidates: int = 33):
+def cone_margins(
+    polygon, deltas, mu_c, w=None, width_fraction=0.5, vertex_clearance=0.02, n_candidates: int = 33, unroll: bool = False
+):
     """:func:`cone_margin` at each direction of ``deltas`` (G,), the same values, in a form that fuses.
 
     Mapping ``cone_margin`` over G directions holds all G × (1 + n_candidates) candidates' contacts,
@@ -413,6 +415,11 @@ def cone_margins(polygon, deltas, mu_c, w=None, width_fraction=0.5, vertex_clear
     For the direction search of eq. (22) (``choose_direction``'s ``GridConstraint``), whose 1440-point
     grid made this constraint most of a short rollout's time on a GPU (BENCHMARKS.md, "The direction
     search at the start").
+
+    ``unroll``: the offsets' loop written out (static).  The same operations, the values to an ulp; XLA can
+    then make the whole search one kernel that reads each direction's terms once, where as a loop each of
+    its trips is a kernel that reads them all from memory again (on a GPU the loop is bound by memory:
+    BENCHMARKS.md, "the start's direction search").  ``run.direction_search = "unrolled"`` in a config.
     """
     polygon, mu_c, width_fraction, vertex_clearance = _checked(polygon, mu_c, width_fraction, vertex_clearance, n_candidates)
     deltas = jnp.asarray(deltas)
@@ -449,7 +456,7 @@ def cone_margins(polygon, deltas, mu_c, w=None, width_fraction=0.5, vertex_clear
         return jnp.maximum(best, jnp.where(clear, pair, -4.0))
 
     start = jnp.full(deltas.shape, -jnp.inf, polygon.dtype)
-    return jax.lax.fori_loop(0, 1 + int(n_candidates), step, start)
+    return jax.lax.fori_loop(0, 1 + int(n_candidates), step, start, unroll=True if unroll else None)
 
 
 # --------------------------------------------------------------------------

@@ -86,6 +86,7 @@ from .lanes import scan_as_lanes
 from .settings import (
     ContactSemantics,
     ContactSpeeds,
+    DirectionSearch,
     DirectionSet,
     Endgame,
     FeatureKind,
@@ -260,10 +261,13 @@ def _choose(p: RolloutParams, s0: ImageState, poly_bar, settings: LoopSettings, 
     if settings.pushing_points == PushingRule.MARGIN:
         return _choose_margin(p, s0, poly_bar, settings, dtype, mu_safe, half_angle > 0)
 
-    def gated(margin_fn):  # no direction at all where the cone is narrower than the safety angle
-        return lambda d: jnp.where(half_angle > 0, margin_fn(poly_bar, d, mu_safe, width_fraction=settings.offset_fraction), -1.0)
+    def gated(margin_fn, **kw):  # no direction at all where the cone is narrower than the safety angle
+        return lambda d: jnp.where(
+            half_angle > 0, margin_fn(poly_bar, d, mu_safe, width_fraction=settings.offset_fraction, **kw), -1.0
+        )
 
-    cones = GridConstraint(at=gated(cone_margin), over=gated(cone_margins))
+    unroll = settings.direction_search == DirectionSearch.UNROLLED
+    cones = GridConstraint(at=gated(cone_margin), over=gated(cone_margins, unroll=unroll))
     constraints: tuple[GridConstraint, ...] = (cones,) if settings.friction_cones else ()
     if settings.choose_direction and settings.direction_set == DirectionSet.FACE_NORMALS:
         choice = choose_face_direction(

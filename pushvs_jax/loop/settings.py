@@ -134,6 +134,15 @@ class FrameKernel(enum.StrEnum):
     PALLAS = "pallas"
 
 
+class DirectionSearch(enum.StrEnum):
+    """How eq. (22)'s search evaluates the friction cones over its grid (``control.cone_margins``): "loop" (its
+    offsets one loop trip each, the reference) or "unrolled" (the loop written out: one kernel on a GPU).  The
+    same operations, the values to an ulp."""
+
+    LOOP = "loop"
+    UNROLLED = "unrolled"
+
+
 class DType(enum.StrEnum):
     """The rollout's floating-point type."""
 
@@ -158,6 +167,7 @@ _ENUM_FIELDS = {
     "dtype": DType,
     "vision_kernels": KernelStyle,
     "frame_kernel": FrameKernel,
+    "direction_search": DirectionSearch,
     "stop_rule": StopRule,
     "contact_semantics": ContactSemantics,
     "vision_filter": VisionFilter,
@@ -210,6 +220,7 @@ class LoopSettings:
     smooth: bool = False  # differentiable mode (study.optimize): no event stops the rollout; per-frame signals returned
     vision_kernels: KernelStyle = KernelStyle.AUTO  # how the vision's linear algebra is written (vision.kernels)
     frame_kernel: FrameKernel = FrameKernel.XLA  # how the horizon's frames are compiled (FrameKernel)
+    direction_search: DirectionSearch = DirectionSearch.LOOP  # how (22)'s cone margins are evaluated (DirectionSearch)
     mjx_speed_cap: float = paper.MJX_SPEED_CAP  # m/s: the MJX plant's robots never exceed this (quasi-static)
     stop_rule: StopRule = StopRule.IMAGE  # paper.STOP
     stop_rho: float = paper.STOP_RHO  # units of L: "image" stops when rho_bar < stop_rho ...

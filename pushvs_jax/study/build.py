@@ -116,6 +116,7 @@ def settings_from_config(cfg: Config, record: bool = True) -> LoopSettings:
         dtype=run.dtype,
         vision_kernels=run.vision_kernels,
         frame_kernel=run.frame_kernel,
+        direction_search=run.direction_search,
         mjx_speed_cap=cfg.robots.mjx_max_speed,
         stop_rule=cfg.convergence.stop,
         stop_rho=cfg.convergence.stop_rho,

@@ -34,7 +34,7 @@ from ...loop import (
     ReferencePoint,
     StopRule,
 )
-from ...loop.settings import FrameKernel
+from ...loop.settings import DirectionSearch, FrameKernel
 from ...vision.kernels import KernelStyle
 from .axes import check_axes
 from .errors import ConfigError, Invalid, from_validation, g, got, show
@@ -212,6 +212,14 @@ class RunConfig:
         "'pallas' (the whole horizon one Pallas kernel per block of rollouts; a GPU's Triton, interpreted "
         "elsewhere); the ideal plant without trajectory or gradient only; the results agree to rounding "
         "(docs/performance.md, 'The ideal loop as one kernel')",
+        late=True,
+    )
+    direction_search: DirectionSearch = _f(
+        DirectionSearch.LOOP,
+        "",
+        "how eq. (22)'s direction search evaluates the friction cones over its grid: 'loop' (one loop trip per "
+        "candidate offset, the reference) or 'unrolled' (the loop written out, so that a GPU runs the search as "
+        "one kernel; opt-in until measured, BENCHMARKS.md); the values agree to an ulp",
         late=True,
     )
 
