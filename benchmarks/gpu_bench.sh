@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # The GPU benchmark of BENCHMARKS.md, in one call on a machine with one GPU.
 # Usage: benchmarks/gpu_bench.sh OUTDIR [ideal] [mjx] [million] [baseline] [check] [endtoend] [roofline] [smallbatch]
-#                                 [mjx100k] [styles]
+#                                 [mjx100k] [styles] [search]
 #   ideal, mjx: `pushvs bench` of each plant (and its profile); million: the 10^6-rollout summary-mode sweep;
 #   baseline: the ideal-plant bench of an older copy of the package in _baseline/ (before/after);
 #   check: the 8192-row GPU consistency sweep;
@@ -12,7 +12,9 @@
 #   "fused-barrier" (benchmarks/kept_program.py; each a time limit of SMALL_LIMIT_S, 300 s unless set);
 #   mjx100k: the 10^5-rollout MJX map, from the command to the figures (sweeps/mjx_100k.toml --full);
 #   styles: the vision's kernel styles STYLES ("fused-dlt fused" unless set) side by side: `pushvs bench` at
-#   batch 65,536 and a 10 s horizon, and the compile of 8 rows (benchmarks/kept_program.py, SMALL_LIMIT_S each).
+#   batch 65,536 and a 10 s horizon, and the compile of 8 rows (benchmarks/kept_program.py, SMALL_LIMIT_S each);
+#   search: eq. (22)'s direction search, run.direction_search "loop" and "unrolled": the start (`pushvs bench`,
+#   262,144 rollouts of one frame) and the 10^6 map with the lanes frame, cold and warm.
 # Writes OUTDIR/{gpu.txt, ideal.txt, mjx.txt, million.txt, base.txt, check.txt, e2e_cold.txt, e2e_warm.txt,
 #   finished_run.txt, trace.txt, results.tgz (JSON, profiles, HLO)}.
 set -u
@@ -26,7 +28,7 @@ P="python3 -m pushvs_jax.cli"
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv > "$out/gpu.txt" 2>&1
 python3 -c "import jax, jaxlib, mujoco; print('jax', jax.__version__, 'jaxlib', jaxlib.__version__, 'mujoco', mujoco.__version__, jax.devices())" >> "$out/gpu.txt" 2>&1
 nproc >> "$out/gpu.txt"
-pack() { (cd "$w" && find . \( -name '*.xplane.pb' -o -name '*.trace.json.gz' -o -size +12M \) -delete; tar czf "$out/results.tgz" --exclude='./million' --exclude='./mjx100k' --exclude='./e2e' --exclude='./xla_cache' .); }
+pack() { (cd "$w" && find . \( -name '*.xplane.pb' -o -name '*.trace.json.gz' -o -size +12M \) -delete; tar czf "$out/results.tgz" --exclude='./million' --exclude='./mjx100k' --exclude='./e2e' --exclude='./xla_cache' --exclude='./cache_*' .); }
 for part in $parts; do
   case $part in
     ideal)
@@ -68,6 +70,21 @@ for part in $parts; do
         timeout ${SMALL_LIMIT_S:-300} python3 benchmarks/kept_program.py --config sweeps/million.toml \
           --set run.vision_kernels=$style > "$out/smallbatch_$style.txt" 2>&1
         echo "exit $?" >> "$out/smallbatch_$style.txt"
+      done ;;
+    search)
+      # eq. (22)'s direction search as a loop (the reference) and unrolled: the start alone (262,144 rollouts of
+      # one frame), then the 10^6 map with the lanes frame, cold and warm, for each
+      for ds in loop unrolled; do
+        $P bench --backend ideal --sizes 262144 --horizon-s 0.1 --no-c-engine --repeats 5 --config sweeps/million.toml \
+          --set run.vision_kernels=fused --set run.direction_search=$ds --compile-cache off \
+          --out "$w/start_$ds.json" > "$out/start_$ds.txt" 2>&1
+        for pass in cold warm; do
+          [ $pass = cold ] && rm -rf "$w/cache_search_$ds"
+          TIMEFORMAT="$pass, direction_search=$ds: %R s from the command to the figures"
+          { time $P run sweeps/million.toml --full --out "$w/e2e" --no-progress --restart \
+              --compile-cache "$w/cache_search_$ds" --set run.frame_kernel=lanes --set run.direction_search=$ds; } \
+            > "$out/e2e_${pass}_search_$ds.txt" 2>&1
+        done
       done ;;
     mjx100k)
       TIMEFORMAT="%R s from the command to the figures"
