@@ -236,6 +236,23 @@ def _xla_cost(fn, p) -> dict:
     return {k: float(cost.get(k, 0.0)) for k in ("flops", "transcendentals", "bytes accessed")}
 
 
+def start_and_frame(settings):
+    """(start, frame): functions of one rollout's parameters, as ``loop_start`` traces them in the kernel style of
+    ``settings``: the carry after the rollout's start, and the carry after its first frame (the two counted apart
+    give a frame's work)."""
+
+    def start(p1):
+        with kernel_style(settings.vision_kernels):
+            return loop_start(p1, settings).carry
+
+    def frame(p1):
+        with kernel_style(settings.vision_kernels):
+            s = loop_start(p1, settings)
+            return s.step(s.carry, s.keys[0])[0]
+
+    return start, frame
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--config", default="sweeps/million.toml")
@@ -257,14 +274,7 @@ def main() -> None:
         style = active_kernels()
     print(f"batch {args.batch}, {settings.substeps} plant steps per frame, vision kernels {style!r}")
 
-    def setup(p1):
-        with kernel_style(settings.vision_kernels):
-            return loop_start(p1, settings).carry
-
-    def frame(p1):
-        with kernel_style(settings.vision_kernels):
-            s = loop_start(p1, settings)
-            return s.step(s.carry, s.keys[0])[0]
+    setup, frame = start_and_frame(settings)
 
     def constants(p1):
         with kernel_style(settings.vision_kernels):

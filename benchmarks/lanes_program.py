@@ -18,12 +18,11 @@ from collections import Counter
 
 import jax
 import numpy as np
-from frame_roofline import count_jaxpr
-from pushvs_jax.loop import batched_rollout, loop_start
+from frame_roofline import count_jaxpr, start_and_frame
+from pushvs_jax.loop import batched_rollout
 from pushvs_jax.study.build import settings_from_config
 from pushvs_jax.study.config import load_config
 from pushvs_jax.study.sweep import design_batch
-from pushvs_jax.vision.kernels import kernel_style
 
 
 def _by_path(jaxpr, path=(), times=1.0, out=None) -> Counter:
@@ -76,15 +75,7 @@ def main() -> None:
 
     one = jax.tree.map(lambda x: x[0], p)
 
-    def start(q):
-        with kernel_style(base.vision_kernels):
-            return loop_start(q, base).carry
-
-    def frame(q):
-        with kernel_style(base.vision_kernels):
-            st = loop_start(q, base)
-            return st.step(st.carry, st.keys[0])[0]
-
+    start, frame = start_and_frame(base)
     j_start = jax.make_jaxpr(start)(one)
     c_start, c_frame = count_jaxpr(j_start), count_jaxpr(jax.make_jaxpr(frame)(one))
     ops_start = c_start.flops + c_start.transcendentals
