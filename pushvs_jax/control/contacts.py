@@ -442,7 +442,7 @@ def cone_margins(
     # What the candidates' loop needs of each edge k depends on the direction alone, so it is computed once here,
     # not once per candidate offset: n_k.d and n_k.e, whether the edge faces backwards, and the cone margin of a
     # contact on it, (-n_k).d - cos(atan mu_c), which is ``_dot2(-n_k, d) - cos_cone`` as the mapped form computes
-    # it from the chosen normal.  On a 2-core CPU 2.2x less time; on a GPU the loop's passes over memory are the
+    # it from the chosen normal.  On a 2-core CPU the start 1.3x faster; on a GPU the loop's passes over memory are the
     # cost, not its arithmetic (BENCHMARKS.md, "the start's direction search").
     edges = [_RearEdge.of(n[k], d, e, cos_cone) for k in range(n.shape[0])]
 

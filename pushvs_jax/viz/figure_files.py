@@ -45,8 +45,8 @@ def write_figure(fig: Figure, out_dir, name: str) -> list[str]:
     # The layout (constrained, as a rule) is computed for the PNG and kept for the PDF: the positions are
     # fractions of the figure, the same at either resolution, and the second layout was a third of the time
     # that a many-panel map took to write.  The PDF is drawn with no layout engine at all, not a placeholder:
-    # matplotlib draws a figure that has an engine, whatever it is, once more before it prints it (the 10^6
-    # map's three figures: 8.7 -> 6.6 s in one process on the 2-core CPU, the files byte for byte the same).
+    # matplotlib draws a figure that has an engine, whatever it is, once more before it prints it (one draw
+    # less a figure, the files byte for byte the same: docs/performance.md, "Around the rollouts").
     engine = fig.get_layout_engine()
     try:
         for ext in ("png", "pdf"):
