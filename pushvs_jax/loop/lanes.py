@@ -44,6 +44,10 @@ ELEMENTWISE = frozenset({
 IDENTITY = frozenset({
     "stop_gradient", "optimization_barrier", "sharding_constraint", "reshard", "mesh_cast", "random_wrap", "random_unwrap",
 })  # fmt: skip
+REDUCERS = {  # a reduction and the binary primitive it folds its elements with
+    "reduce_sum": lax.add_p, "reduce_prod": lax.mul_p, "reduce_max": lax.max_p, "reduce_min": lax.min_p,
+    "reduce_and": lax.and_p, "reduce_or": lax.or_p, "reduce_xor": lax.xor_p,
+}  # fmt: skip
 _CALL_PARAMS = ("jaxpr", "call_jaxpr", "fun_jaxpr")  # jit, custom_jvp / custom_vjp, checkpoint
 
 _THREEFRY_ROTATIONS = ((13, 15, 26, 6), (17, 29, 16, 24))
@@ -194,6 +198,8 @@ class LaneEvaluator:
             return [out]
         if name in IDENTITY:
             return list(ins)
+        if name in REDUCERS:
+            return self._reduce(eqn, ins, tuple(params["axes"]), REDUCERS[name])
         handler = getattr(self, "_" + name.replace("-", "_"), None)
         if handler is not None:
             return handler(eqn, ins, **params)
@@ -400,27 +406,6 @@ class LaneEvaluator:
         for idx in np.ndindex(out_shape):
             out[idx] = self._fold(prim, list(moved[idx]))
         return [out]
-
-    def _reduce_sum(self, eqn, ins, *, axes, **_):
-        return self._reduce(eqn, ins, tuple(axes), lax.add_p)
-
-    def _reduce_prod(self, eqn, ins, *, axes, **_):
-        return self._reduce(eqn, ins, tuple(axes), lax.mul_p)
-
-    def _reduce_max(self, eqn, ins, *, axes, **_):
-        return self._reduce(eqn, ins, tuple(axes), lax.max_p)
-
-    def _reduce_min(self, eqn, ins, *, axes, **_):
-        return self._reduce(eqn, ins, tuple(axes), lax.min_p)
-
-    def _reduce_and(self, eqn, ins, *, axes, **_):
-        return self._reduce(eqn, ins, tuple(axes), lax.and_p)
-
-    def _reduce_or(self, eqn, ins, *, axes, **_):
-        return self._reduce(eqn, ins, tuple(axes), lax.or_p)
-
-    def _reduce_xor(self, eqn, ins, *, axes, **_):
-        return self._reduce(eqn, ins, tuple(axes), lax.xor_p)
 
     def _arg(self, eqn, ins, axes, index_dtype, better):
         x = ins[0]
