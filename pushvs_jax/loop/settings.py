@@ -136,8 +136,8 @@ class FrameKernel(enum.StrEnum):
 
 class DirectionSearch(enum.StrEnum):
     """How eq. (22)'s search evaluates the friction cones over its grid (``control.cone_margins``): "loop" (its
-    offsets one loop trip each, the reference) or "unrolled" (the loop written out: one kernel on a GPU).  The
-    same operations, the values to an ulp."""
+    offsets one loop trip each, the reference) or "unrolled" (the loop written out: on a CPU the start 3-5x
+    faster; on a GPU 15x slower, BENCHMARKS.md).  The same operations, the values to an ulp."""
 
     LOOP = "loop"
     UNROLLED = "unrolled"

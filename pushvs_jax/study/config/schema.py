@@ -218,8 +218,8 @@ class RunConfig:
         DirectionSearch.LOOP,
         "",
         "how eq. (22)'s direction search evaluates the friction cones over its grid: 'loop' (one loop trip per "
-        "candidate offset, the reference) or 'unrolled' (the loop written out, so that a GPU runs the search as "
-        "one kernel; opt-in until measured, BENCHMARKS.md); the values agree to an ulp",
+        "candidate offset, the reference) or 'unrolled' (the loop written out: on a CPU a rollout's start 3-5x "
+        "faster, on a GPU 15x slower; BENCHMARKS.md); the values agree to an ulp",
         late=True,
     )
 
