@@ -19,7 +19,16 @@ import numpy as np
 from ._version import __version__
 from .compile_cache import ENV_VAR, configure_compile_cache, default_cache_dir
 from .failures import FAILURE_NAMES, Outcome
-from .runtime import INTERRUPT_EXIT, STALL_EXIT, Stalled, call_with_limit, exit_now, jaxlib_lapack_deadlock, wait_for_writes
+from .runtime import (
+    INTERRUPT_EXIT,
+    STALL_EXIT,
+    Stalled,
+    call_with_limit,
+    end_process,
+    exit_now,
+    jaxlib_lapack_deadlock,
+    wait_for_writes,
+)
 from .study.cluster import COORDINATOR_TIMEOUT_S, HEARTBEAT_TIMEOUT_S, ClusterError, ProcessesLost, leave, resolve_spec, start
 from .study.config import FIGURE_KINDS, ConfigError, apply_overrides, full_size, load_config, variant_configs
 from .study.experiment import BackendUnavailable, reproduce_paper, require_backend
@@ -571,5 +580,16 @@ def main(argv=None) -> int:
     return 0  # pragma: no cover - exit_now does not return
 
 
+def console() -> None:
+    """The ``pushvs`` program (its entry point, and ``python -m pushvs_jax.cli``): ``main``, then the process
+    ends without the interpreter's teardown once its exit handlers have run (``runtime.end_process``).
+    ``main`` itself returns its exit status, for callers whose process goes on (the tests, the benchmarks)."""
+    try:
+        code: object = main()
+    except SystemExit as e:  # argparse's --help, --version and usage errors
+        code = e.code
+    end_process(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console()

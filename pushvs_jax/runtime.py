@@ -31,7 +31,9 @@ the same way (Ctrl-C then reaches whichever thread Python gives it to).
 
 from __future__ import annotations
 
+import atexit
 import contextlib
+import logging
 import os
 import signal
 import sys
@@ -201,6 +203,27 @@ def exit_now(code: int) -> None:
         except Exception:  # pragma: no cover - a closed stream
             pass
     os._exit(code)
+
+
+def end_process(code: object) -> None:
+    """End a finished command's process as ``sys.exit(code)`` would, less the interpreter's teardown.
+
+    The exit handlers run (JAX's, multiprocessing's, ``weakref.finalize``'s: temporary folders, child
+    processes) and the log and the streams are flushed; what is skipped is the teardown of every module and
+    object that follows them: 0.7 s after a ``pushvs run`` on the 2-core CPU, 1.5 s on a GPU's host
+    (BENCHMARKS.md, "Where a warm run's time goes"), paid after the work is done and written.  ``code``:
+    ``SystemExit``'s (None is 0; anything else not an int is printed to stderr and is 1).
+    """
+    if code is None:
+        status = 0
+    elif isinstance(code, int):
+        status = code
+    else:
+        print(code, file=sys.stderr)
+        status = 1
+    atexit._run_exitfuncs()  # what the interpreter itself calls first at exit (CPython's, since 2.x)
+    logging.shutdown()
+    exit_now(status)
 
 
 def jaxlib_lapack_deadlock() -> str | None:

@@ -200,3 +200,25 @@ def test_heartbeat_speaks_while_its_block_runs_and_stops_with_it():
     with heartbeat("a quick compile", quiet.append, first_s=600):
         pass
     assert quiet == []
+
+
+# The `pushvs` program as its entry point runs it: exit handlers and weakref finalizers registered before the
+# command (a temporary folder's cleanup among them), output buffered in a pipe, then `console()`.
+CONSOLE = ("import atexit, sys, tempfile; keep = tempfile.TemporaryDirectory(); print(keep.name); "
+           "atexit.register(print, 'exit handler ran'); sys.stdout.write('buffered, unflushed'); "
+           "sys.argv = ['pushvs', *sys.argv[1:]]; from pushvs_jax.cli import console; console()")
+
+
+@pytest.mark.parametrize("argv, status", [(["--version"], 0), (["no-such-command"], 2)])
+def test_the_program_ends_with_its_status_after_its_exit_handlers_and_output(argv, status):
+    """`console()` skips the interpreter's teardown but not what a process owes at exit: the exit status of
+    `main` (or of argparse's SystemExit), the exit handlers, the finalizers, the buffered output."""
+    r = subprocess.run([sys.executable, "-c", CONSOLE, *argv], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert r.returncode == status, (r.stdout, r.stderr)
+    lines = r.stdout.splitlines()
+    assert "exit handler ran" in r.stdout and "buffered, unflushed" in r.stdout, r.stdout
+    assert not Path(lines[0]).exists(), f"the temporary folder {lines[0]} was not cleaned up"
+    if status == 0:
+        assert "pushvs_jax" in r.stdout
+    else:
+        assert "invalid choice: 'no-such-command'" in r.stderr
