@@ -365,3 +365,40 @@ def test_per_cell_reductions_equal_the_per_cell_numpy_calls():
     np.testing.assert_array_equal(cell_mode(keys, cells), each(mode))
     want = np.array([[class_fractions(cls[idx]) for idx in row] for row in cells])
     np.testing.assert_array_equal(cell_class_fractions(cls, cells), want)
+
+
+@pytest.mark.parametrize("x_edges", [np.linspace(-6.0, 6.0, 121), np.geomspace(0.01, 10.0, 61)], ids=["uniform", "rectilinear"])
+def test_a_fine_map_drawn_as_an_image_shows_what_the_mesh_shows(x_edges):
+    """`grid_map` draws a fine grid (an image in vector files either way) with `pcolorfast`, not a mesh of its
+    cells: the PNG is the mesh's, on a uniform grid and on a non-uniform one, masked cells included, but for
+    the pixels on the cells' boundaries, which either may give to the cell on its side; each of those shows a
+    colour that the mesh shows within one pixel of it."""
+    import io
+
+    from matplotlib.colors import LogNorm
+    from matplotlib.figure import Figure
+    from PIL import Image
+
+    from pushvs_jax.viz.sweeps import grid_map
+
+    y_edges = np.linspace(-11.0, -1.0, 51)
+    rng = np.random.default_rng(1)
+    values = np.ma.masked_invalid(np.where(rng.uniform(size=(50, len(x_edges) - 1)) < 0.05, np.nan, rng.lognormal(0, 2, (50, len(x_edges) - 1))))
+    pictures = []
+    for fine in (False, True):
+        fig = Figure(figsize=(3, 2.5))
+        ax = fig.add_subplot()
+        grid_map(ax, x_edges, y_edges, values, fine=fine, cmap="magma_r", norm=LogNorm(1e-2, 1e2))
+        ax.set_xlim(x_edges[0], x_edges[-1])
+        ax.set_ylim(y_edges[0], y_edges[-1])
+        buf = io.BytesIO()
+        fig.savefig(buf, format="png", dpi=200)
+        pictures.append(np.asarray(Image.open(buf).convert("RGB")).astype(int))
+    mesh, image = pictures
+    assert type(fig.axes[0].get_images()[0]).__name__ in ("AxesImage", "PcolorImage")
+    assert mesh.shape == image.shape
+    differ = np.abs(mesh - image).max(axis=-1) > 1  # one level of 255: the colour's rounding
+    assert differ.mean() < 0.02, f"{differ.mean():.1%} of the pixels differ"
+    for r, c in zip(*np.nonzero(differ), strict=True):
+        near = mesh[max(r - 1, 0) : r + 2, max(c - 1, 0) : c + 2].reshape(-1, 3)
+        assert (np.abs(near - image[r, c]).max(axis=-1) <= 1).any(), f"pixel {(r, c)} shows a colour the mesh does not show near it"

@@ -77,7 +77,7 @@ from .classes import (
 )
 from .style import COLOURS, COLUMN_WIDTH_IN, LINE_STYLES, object_vertices, polygon_outline, save_all, style
 
-__all__ = ["OUTCOME_COLOURS", "plot_results", "plot_study"]
+__all__ = ["OUTCOME_COLOURS", "grid_map", "plot_results", "plot_study"]
 
 # One colour per failure code (index = code); success is green.
 OUTCOME_COLOURS = [
@@ -233,16 +233,15 @@ def _outcome_map(ax, res, xkey, ykey, mask):
     codes = cell_mode(keys, cells)
     cmap = ListedColormap(_MAP_COLOURS)
     norm = BoundaryNorm(np.arange(len(_MAP_COLOURS) + 1) - 0.5, cmap.N)
-    lw = _cell_lines(xs, ys, 0.3)
-    ax.pcolormesh(
+    grid_map(
+        ax,
         _edges(xs),
         _edges(ys),
         np.ma.masked_invalid(codes),
+        fine=_fine(xs, ys),
         cmap=cmap,
         norm=norm,
-        edgecolors="white",
-        linewidth=lw,
-        rasterized=_fine(xs, ys),
+        lines=_cell_lines(xs, ys, 0.3),
     )
     return xs, ys, cells, codes
 
@@ -258,6 +257,19 @@ def _fine(xs, ys, split: int = 1) -> bool:
 def _cell_lines(xs, ys, width: float) -> float:
     """The width of the white lines between a map's cells: none on a fine grid (more than 40 cells a side)."""
     return width if max(len(xs), len(ys)) <= 40 else 0.0
+
+
+def grid_map(ax, x_edges, y_edges, values, *, fine: bool, cmap, norm, lines: float = 0.0):
+    """A map of ``values`` (rows along y) over the rectangular grid of ``x_edges`` x ``y_edges``.
+
+    A coarse grid is a ``pcolormesh`` (vector cells in a PDF, white lines ``lines`` wide between them); a
+    ``fine`` one (``_fine``, already an image in vector files) is drawn as an image by ``pcolorfast``: the same
+    cells and colours (the pixels on a boundary may go to either side), without Agg drawing every cell as a
+    polygon (a 10^6 map's class maps hold 240,000 cells a panel; its three figures took 4.5-5.8 s instead of
+    6.2-7.9 s on the 2-core CPU: BENCHMARKS.md, "Where a warm run's time goes")."""
+    if fine:
+        return ax.pcolorfast(x_edges, y_edges, values, cmap=cmap, norm=norm)
+    return ax.pcolormesh(x_edges, y_edges, values, cmap=cmap, norm=norm, edgecolors="white", linewidth=lines)
 
 
 def _outcome_handles(codes_seen):
@@ -296,15 +308,7 @@ def _class_map(ax, res, cls, xkey, ykey, mask):
     sub_x = np.append((ex[:-1, None] + np.diff(ex)[:, None] * np.arange(_SUB) / _SUB).ravel(), ex[-1])
     cmap = ListedColormap(list(CLASS_COLOURS))
     norm = BoundaryNorm(np.arange(len(CLASS_COLOURS) + 1) - 0.5, cmap.N)
-    ax.pcolormesh(
-        sub_x,
-        ey,
-        np.ma.masked_invalid(code.reshape(len(ys), -1)),
-        cmap=cmap,
-        norm=norm,
-        linewidth=0,
-        rasterized=_fine(xs, ys, _SUB),
-    )
+    grid_map(ax, sub_x, ey, np.ma.masked_invalid(code.reshape(len(ys), -1)), fine=_fine(xs, ys, _SUB), cmap=cmap, norm=norm)
     if lw := _cell_lines(xs, ys, 0.6):
         ax.vlines(ex, ey[0], ey[-1], colors="white", linewidth=lw)
         ax.hlines(ey, ex[0], ex[-1], colors="white", linewidth=lw)
@@ -355,15 +359,15 @@ def _error_maps(axs_pos, axs_ori, panels, xkey, ykey, cfg):
     for (xs, ys, pos, ori), a_pos, a_ori in zip(grids, axs_pos, axs_ori, strict=True):
         for q, (ax, grid, norm) in enumerate(((a_pos, pos, norms[0]), (a_ori, ori, norms[1]))):
             shown = np.ma.masked_invalid(np.clip(grid, norm.vmin, norm.vmax))
-            meshes[q] = ax.pcolormesh(
+            meshes[q] = grid_map(
+                ax,
                 _edges(xs),
                 _edges(ys),
                 shown,
+                fine=_fine(xs, ys),
                 cmap="magma_r",
                 norm=norm,
-                edgecolors="white",
-                linewidth=_cell_lines(xs, ys, 0.3),
-                rasterized=_fine(xs, ys),
+                lines=_cell_lines(xs, ys, 0.3),
             )
     return meshes
 
