@@ -23,12 +23,13 @@ different CPUs could, for a CPU executable, really load code the host cannot
 run.  ``--compile-cache DIR`` turns it on for a CPU all the same; it works
 (measured: 11.9 s cold, 0.5 s warm for a small program).
 
-Every program is written, the small ones too (``MIN_COMPILE_S`` is 0, not
-JAX's 1 s): a run's few dozen small helper computations (the camera check,
-the design's inputs, eager operations) take longer to compile than to load
+Only programs that took at least ``MIN_COMPILE_S`` (JAX's 1 s) to compile
+are written.  The small helper programs would load faster than they compile
 (``benchmarks/compile_events.py``: a warm ``pushvs run`` on the 2-core CPU
-compiled its 46 in 1.0-1.2 s with JAX's floor and loads them in 0.20-0.21 s
-without it).  Deleting the directory is always safe: it only costs the next
+compiled its 46 in 1.0-1.2 s, and loaded them in 0.20-0.21 s with no floor),
+but most of them are the host CPU's: every hit of one logs XLA:CPU's two
+error-level lines above (94 lines a warm run instead of 2), and a cache shared
+by machines of different CPUs could load host code they cannot run.  Deleting the directory is always safe: it only costs the next
 run its compiles.
 
 The traced programs too (``compile_kept``): XLA's cache skips XLA's work, but a
@@ -81,7 +82,7 @@ LOG = logging.getLogger(__name__)
 
 ENV_VAR = "PUSHVS_COMPILE_CACHE"
 OFF = "off"
-MIN_COMPILE_S = 0.0  # jax_persistent_cache_min_compile_time_secs: every program (JAX's own default is 1 s)
+MIN_COMPILE_S = 1.0  # JAX's own default for jax_persistent_cache_min_compile_time_secs (the module docstring)
 
 
 def default_cache_dir() -> Path:
