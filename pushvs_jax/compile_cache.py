@@ -29,8 +29,9 @@ are written.  The small helper programs would load faster than they compile
 compiled its 46 in 1.0-1.2 s, and loaded them in 0.20-0.21 s with no floor),
 but most of them are the host CPU's: every hit of one logs XLA:CPU's two
 error-level lines above (94 lines a warm run instead of 2), and a cache shared
-by machines of different CPUs could load host code they cannot run.  Deleting the directory is always safe: it only costs the next
-run its compiles.
+by machines of different CPUs could load host code they cannot run.
+Deleting the directory is always safe: it only costs the next run its
+compiles.
 
 The traced programs too (``compile_kept``): XLA's cache skips XLA's work, but a
 warm run still traced and lowered its rollout in Python, most of a warm
