@@ -12,21 +12,16 @@ are summed but not counted apart.
 
 from __future__ import annotations
 
-import argparse
 import collections
 import sys
 import time
 
 import jax
+from timeline import command_after_dashes
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("command", nargs=argparse.REMAINDER, help="pushvs's arguments, after --")
-    args = ap.parse_args(argv)
-    cmd = args.command[1:] if args.command[:1] == ["--"] else args.command
-    if not cmd:
-        ap.error("no command given (after --)")
+    cmd = command_after_dashes(__doc__.splitlines()[0], argv, "pushvs's arguments")
     totals: dict[str, float] = collections.defaultdict(float)
     counts: dict[str, int] = collections.Counter()
     longest: dict[str, float] = collections.defaultdict(float)

@@ -17,13 +17,19 @@ import sys
 import time
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("command", nargs=argparse.REMAINDER, help="the command, after --")
-    args = ap.parse_args(argv)
-    cmd = args.command[1:] if args.command[:1] == ["--"] else args.command
+def command_after_dashes(description: str, argv: list[str] | None, what: str = "the command") -> list[str]:
+    """The words after ``--`` on a benchmark's command line (``argv``, else ``sys.argv``); a usage error if none."""
+    ap = argparse.ArgumentParser(description=description)
+    ap.add_argument("command", nargs=argparse.REMAINDER, help=f"{what}, after --")
+    words = ap.parse_args(argv).command
+    cmd = words[1:] if words[:1] == ["--"] else words
     if not cmd:
-        ap.error("no command given (after --)")
+        ap.error(f"no command given ({what}, after --)")
+    return cmd
+
+
+def main(argv: list[str] | None = None) -> int:
+    cmd = command_after_dashes(__doc__.splitlines()[0], argv)
     if cmd[0] == "pushvs":
         cmd = [sys.executable, "-m", "pushvs_jax.cli", *cmd[1:]]
     t0 = time.perf_counter()
