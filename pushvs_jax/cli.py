@@ -197,7 +197,8 @@ def _run(args) -> int:
         LOG.info(f"figures skipped (--variant: draw them with pushvs plot {out} once every variant has run)")
         return 0
     t0 = time.perf_counter()
-    for name, res in load_study(out).items():
+    studies = load_study(out)
+    for name, res in studies.items():
         print("\n".join(_summary_lines(name, res)))
     LOG.info(f"results loaded and summarised in {time.perf_counter() - t0:.1f} s")
     print(
@@ -208,7 +209,7 @@ def _run(args) -> int:
     if not args.no_plots:
         from .viz.sweeps import plot_study
 
-        plot_study(out)
+        plot_study(out, studies=studies)  # the results loaded above, not read again
     else:
         LOG.info(f"figures skipped (--no-plots; draw them with pushvs plot {out})")
     return 0

@@ -1208,7 +1208,9 @@ def plot_results(studies: dict, cfg, fig_dir, kind: str | None = None, log=print
     return {"figures": paths, "rows": rows, "kind": kind, "dir": str(fig_dir), "classes": maps}
 
 
-def plot_study(out_dir, fig_dir=None, kind: str | None = None, log=print, partial: bool = False) -> dict:
+def plot_study(
+    out_dir, fig_dir=None, kind: str | None = None, log=print, partial: bool = False, studies: dict | None = None
+) -> dict:
     """Redraw the figures and summary table of a saved sweep; returns ``plot_results``'s dict.
 
     kind: override the run's ``sweep.figures``.  Raises FileNotFoundError /
@@ -1217,9 +1219,12 @@ def plot_study(out_dir, fig_dir=None, kind: str | None = None, log=print, partia
     partial: a study some of whose variants have not run (``pushvs run
     --variant``): draw the finished ones, naming the others in the log
     (FileNotFoundError when none has finished).
+    studies: the run's results as ``load_study(out_dir)`` gave them, where the caller has loaded them already
+    (``pushvs run``, which prints their summary first); loaded here otherwise.
     """
     out = Path(out_dir)
-    studies = load_study(out, partial=partial, log=log)
+    if studies is None:
+        studies = load_study(out, partial=partial, log=log)
     first = next(iter(studies.values()))
     if (out / STUDY).exists():
         cfg_dict = json.loads((out / STUDY).read_text())["config"]
