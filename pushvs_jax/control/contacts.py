@@ -416,10 +416,11 @@ def cone_margins(
     grid made this constraint most of a short rollout's time on a GPU (BENCHMARKS.md, "The direction
     search at the start").
 
-    ``unroll``: the offsets' loop written out (static).  The same operations, the values to an ulp; XLA can
-    then make the whole search one kernel that reads each direction's terms once, where as a loop each of
-    its trips is a kernel that reads them all from memory again (on a GPU the loop is bound by memory:
-    BENCHMARKS.md, "the start's direction search").  ``run.direction_search = "unrolled"`` in a config.
+    ``unroll``: the offsets' loop written out (static).  The same operations, the values to an ulp.  On a CPU
+    the start 3-5x faster; on a GPU, where each trip of the loop is a kernel that reads every direction's
+    terms from memory again, it was meant to fuse the search into one kernel, but it ran 15x slower and held
+    12 KiB a rollout more (BENCHMARKS.md, "GPU: the direction search written out").
+    ``run.direction_search = "unrolled"`` in a config.
     """
     polygon, mu_c, width_fraction, vertex_clearance = _checked(polygon, mu_c, width_fraction, vertex_clearance, n_candidates)
     deltas = jnp.asarray(deltas)

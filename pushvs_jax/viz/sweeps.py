@@ -266,7 +266,7 @@ def grid_map(ax, x_edges, y_edges, values, *, fine: bool, cmap, norm, lines: flo
     ``fine`` one (``_fine``, already an image in vector files) is drawn as an image by ``pcolorfast``: the same
     cells and colours (the pixels on a boundary may go to either side), without Agg drawing every cell as a
     polygon (a 10^6 map's class maps hold 240,000 cells a panel; its three figures took 4.5-5.8 s instead of
-    6.2-7.9 s on the 2-core CPU: BENCHMARKS.md, "Where a warm run's time goes")."""
+    6.1-7.9 s on the 2-core CPU: BENCHMARKS.md, "Where a warm run's time goes")."""
     if fine:
         return ax.pcolorfast(x_edges, y_edges, values, cmap=cmap, norm=norm)
     return ax.pcolormesh(x_edges, y_edges, values, cmap=cmap, norm=norm, edgecolors="white", linewidth=lines)
